@@ -1,0 +1,125 @@
+"""Safe JSON reading and atomic writing shared by every file format."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from .errors import HandRigError
+
+#: Refuse JSON files larger than this (bytes): no hand_rig file comes near it.
+MAX_JSON_BYTES = 64 * 1024 * 1024
+
+
+def read_json(path, max_bytes=MAX_JSON_BYTES):
+    """Read a JSON file with errors that name the file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        File to read.
+    max_bytes : int
+        Files above this size are refused before being read.
+
+    Returns
+    -------
+    object
+        The parsed document.
+
+    Raises
+    ------
+    HandRigError
+        Missing, empty, too large, or not JSON.
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise HandRigError(f"cannot read file: {exc.strerror}", where=str(path)) from None
+    if size == 0:
+        raise HandRigError("file is empty", where=str(path))
+    if size > max_bytes:
+        raise HandRigError(f"file is {size} bytes; refusing files over {max_bytes} bytes",
+                           where=str(path))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise HandRigError("not a UTF-8 text file", where=str(path)) from None
+    except OSError as exc:
+        raise HandRigError(f"cannot read file: {exc.strerror}", where=str(path)) from None
+    return loads_json(text, where=str(path))
+
+
+def loads_json(text, where=None):
+    """Parse JSON text; non-finite literals (NaN, Infinity) are refused.
+
+    Parameters
+    ----------
+    text : str
+        JSON document.
+    where : str, optional
+        Name used in error messages.
+
+    Returns
+    -------
+    object
+    """
+    if not text.strip():
+        raise HandRigError("document is empty", where=where)
+
+    def _no_constants(name):
+        raise HandRigError(f"{name} is not a valid JSON number", where=where)
+
+    try:
+        return json.loads(text, parse_constant=_no_constants)
+    except json.JSONDecodeError as exc:
+        raise HandRigError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
+                           where=where) from None
+
+
+def write_atomic(path, data):
+    """Write bytes or text to ``path`` through a temporary file and a rename.
+
+    A reader (or a crash) never sees a partial file: either the old content or the
+    new one exists.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination.
+    data : bytes or str
+        Content; text is encoded as UTF-8.
+    """
+    path = Path(path)
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def write_json(path, obj, indent=2):
+    """Write ``obj`` as JSON atomically (see :func:`write_atomic`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination.
+    obj : object
+        JSON-serialisable document.
+    indent : int or None
+        Indentation; ``None`` for compact output.
+    """
+    write_atomic(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")

@@ -1,0 +1,578 @@
+"""Exact solution of the equilibrium (paper Eq. 15) with pins and joint limits.
+
+With ``H = K + s A^T W A`` and ``g = tau_hat - s A^T W b`` the posture minimises the
+convex energy ``1/2 theta^T H theta - g^T theta`` (its stationarity condition is
+Eq. 15). Pinned DOFs ``P`` are held; the free DOFs ``F`` solve
+``H_FF theta_F = g_F - H_FP theta_P`` or, with limits, the box-constrained QP
+``min 1/2 x^T H_FF x - q^T x  s.t.  lo <= x <= hi``.
+
+How it is fast and still exact:
+
+* Per pin set (and strength) a :class:`PinnedSolver` precomputes ``H_FF^-1`` once,
+  so a repeated solve is a matrix-vector product; no refactoring.
+* Limits use a primal-dual active-set method (Hintermueller, Ito & Kunisch 2002):
+  fixing the active set ``B`` at its bounds gives, from the unconstrained answer
+  ``x0``, ``z_B = S^-1 (v_B - x0_B)`` and ``x = x0 + H_FF^-1[:, B] z_B`` with
+  ``S = H_FF^-1[B, B]`` (``z`` are the bound multipliers). ``S^-1`` is cached per
+  active pattern. Convergence of the active sets is exactly the KKT conditions, so
+  the answer is the QP's optimum, not a clamp. Batches are grouped by pattern.
+* Rows that do not settle within ``MAX_ITER`` sweeps (possible for non-M-matrix
+  ``H``) fall back to an exact bounded least-squares solve (BVLS) on the Cholesky
+  factor.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from .errors import HandRigError
+from .skeleton import DOF_NAMES
+
+log = logging.getLogger(__name__)
+
+_N = len(DOF_NAMES)
+_IDX = {name: i for i, name in enumerate(DOF_NAMES)}
+MAX_ITER = 50
+_PATTERN_CACHE_SIZE = 4096
+
+
+class PostureResult:
+    """Result of :meth:`PostureModel.solve`.
+
+    Attributes
+    ----------
+    angles : numpy.ndarray
+        Shape ``(25,)``, degrees, SPEC DOF order.
+    energy : float
+        Unnaturalness ``J`` (Eq. 10) of the posture.
+    warnings : list of str
+        E.g. pins outside their limits.
+    pinned : tuple of str
+        DOFs that were given.
+    """
+
+    __slots__ = ("angles", "energy", "warnings", "pinned", "_model", "_strength", "_active")
+
+    def __init__(self, model, angles, energy, warnings, pinned, strength, active):
+        self._model = model
+        self.angles = angles
+        self.energy = energy
+        self.warnings = warnings
+        self.pinned = pinned
+        self._strength = strength
+        self._active = active
+
+    @property
+    def angles_deg(self):
+        """Dict DOF name -> angle in degrees."""
+        return dict(zip(DOF_NAMES, self.angles.tolist()))
+
+    @property
+    def inner_torques(self):
+        """Dict DOF name -> inner force ``tau_c`` (Eq. 12) at the solution."""
+        tc = self._model.inner_torques(self.angles, self._strength)
+        return dict(zip(DOF_NAMES, tc.tolist()))
+
+    @property
+    def at_limit(self):
+        """Free DOFs held at a joint limit (the active set of the QP)."""
+        return tuple(DOF_NAMES[k] for k in np.flatnonzero(self._active))
+
+    def to_dict(self):
+        """JSON-ready summary (the CLI's ``solve`` output).
+
+        Returns
+        -------
+        dict
+        """
+        return {"angles_deg": self.angles_deg, "energy": float(self.energy),
+                "inner_torques": self.inner_torques, "at_limit": list(self.at_limit),
+                "pinned": list(self.pinned), "warnings": list(self.warnings)}
+
+    def __repr__(self):
+        return f"PostureResult(energy={self.energy:.4g}, pinned={self.pinned!r})"
+
+
+class BatchResult:
+    """Result of :meth:`PostureModel.solve_batch`.
+
+    Attributes
+    ----------
+    angles_deg : numpy.ndarray
+        Shape ``(N, 25)``, degrees.
+    energy : numpy.ndarray
+        Shape ``(N,)``.
+    at_limit : numpy.ndarray
+        Shape ``(N, 25)`` bool: free DOFs held at a limit.
+    warnings : list of str
+        Pins outside their limits (one line per DOF, with the row count).
+    """
+
+    def __init__(self, model, strength, angles_deg, energy, at_limit, warnings):
+        self._model = model
+        self._strength = strength
+        self.angles_deg = angles_deg
+        self.energy = energy
+        self.at_limit = at_limit
+        self.warnings = warnings
+
+    @property
+    def inner_torques(self):
+        """Inner forces ``tau_c`` (Eq. 12) per posture, shape ``(N, 25)``."""
+        return self._model.inner_torques(self.angles_deg, self._strength)
+
+
+class PinnedSolver:
+    """Precomputed solve for one pin set and strength.
+
+    Parameters
+    ----------
+    model : PostureModel
+        The model.
+    pinned : numpy.ndarray
+        Shape ``(25,)`` bool, the pinned DOFs.
+    strength : float
+        Scale on the rule weights.
+    """
+
+    def __init__(self, model, pinned, strength):
+        self.pinned = np.asarray(pinned, dtype=bool)
+        self.F = np.flatnonzero(~self.pinned)
+        self.P = np.flatnonzero(self.pinned)
+        self.pinned_names = tuple(DOF_NAMES[k] for k in self.P)
+        h = model.hessian(strength)
+        self.g0 = model.rule_torque(strength)
+        hff = h[np.ix_(self.F, self.F)]
+        try:
+            self.chol = scipy.linalg.cholesky(hff, lower=False) if self.F.size else hff
+        except np.linalg.LinAlgError:
+            raise HandRigError("K + A^T W A is not positive definite; check stiffness and "
+                               "weights") from None
+        eye = np.eye(self.F.size)
+        self.hinv = scipy.linalg.cho_solve((self.chol, False), eye) if self.F.size else eye
+        self.hinv = 0.5 * (self.hinv + self.hinv.T)
+        self.C = -self.hinv @ h[np.ix_(self.F, self.P)]
+        self.c0 = self.hinv @ self.g0[self.F]
+        # Full-space map: with X = torques on free DOFs and pinned angles on pinned
+        # ones, theta = X @ M + c in one product (pinned rows pass through exactly).
+        self.M = np.zeros((_N, _N))
+        self.M[np.ix_(self.F, self.F)] = self.hinv
+        self.M[np.ix_(self.P, self.F)] = self.C.T
+        self.M[self.P, self.P] = 1.0
+        self.c = np.zeros(_N)
+        self.c[self.F] = self.c0
+        self.pin_lo = model.min_deg[self.P]
+        self.pin_hi = model.max_deg[self.P]
+        self.sw = strength * model.w
+        # Torques on pinned DOFs do nothing: the same map with those rows zeroed lets
+        # a batch use the caller's torque array as it is (no copy).
+        self.M_tau = self.M.copy()
+        self.M_tau[self.P] = 0.0
+        self.M_pin = self.M[self.P]
+        self.lo = model.min_deg[self.F].copy()
+        self.hi = model.max_deg[self.F].copy()
+        self.scale = float(np.mean(np.diag(hff))) if self.F.size else 1.0
+        self.tol = 1e-12 * max(1.0, self.scale)
+        self._patterns = {}
+
+    # -- unconstrained --------------------------------------------------------------
+    def free_unconstrained(self, tau, theta_p):
+        """Unconstrained free angles, ``(..., |F|)``, for torques ``(..., 25)``.
+
+        Parameters
+        ----------
+        tau : numpy.ndarray
+            Direct torques, shape ``(..., 25)``.
+        theta_p : numpy.ndarray
+            Pinned angles, shape ``(..., |P|)``.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        return tau[..., self.F] @ self.hinv + theta_p @ self.C.T + self.c0
+
+    # -- active-set machinery ------------------------------------------------------
+    def _pattern(self, key, active):
+        """(S^-1, H_FF^-1[:, B], B) for an active pattern, cached."""
+        entry = self._patterns.get(key)
+        if entry is None:
+            idx = np.flatnonzero(active)
+            s = self.hinv[np.ix_(idx, idx)]
+            entry = (np.linalg.inv(s), self.hinv[:, idx], idx)
+            if len(self._patterns) >= _PATTERN_CACHE_SIZE:
+                self._patterns.clear()
+            self._patterns[key] = entry
+        return entry
+
+    def box_single(self, x0):
+        """Exact box-QP solution for one posture from its unconstrained answer.
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray
+            Shape ``(|F|,)``.
+
+        Returns
+        -------
+        x : numpy.ndarray
+            Free angles within the limits.
+        active : numpy.ndarray
+            Bool mask of free DOFs at a bound.
+        """
+        lo, hi, c, tol = self.lo, self.hi, self.scale, self.tol
+        low = x0 < lo
+        up = x0 > hi
+        if not (low.any() or up.any()):
+            return x0, low
+        for _ in range(MAX_ITER):
+            active = low | up
+            if active.any():
+                inv_s, hb, idx = self._pattern(active.tobytes(), active)
+                v = np.where(low[idx], lo[idx], hi[idx])
+                zb = inv_s @ (v - x0[idx])
+                x = x0 + hb @ zb
+                x[idx] = v
+                z = np.zeros_like(x0)
+                z[idx] = zb
+            else:
+                x, z = x0, np.zeros_like(x0)
+            new_low = z - c * (x - lo) > tol
+            new_up = (c * (x - hi) - z > tol) & ~new_low
+            if np.array_equal(new_low, low) and np.array_equal(new_up, up):
+                return x, active
+            low, up = new_low, new_up
+        return self._bvls(x0[None, :])[0], None
+
+    def box_batch(self, x0):
+        """Exact box-QP solutions for a batch, grouped by active pattern.
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray
+            Shape ``(N, |F|)`` unconstrained answers.
+
+        Returns
+        -------
+        x : numpy.ndarray
+            Shape ``(N, |F|)``.
+        active : numpy.ndarray
+            Shape ``(N, |F|)`` bool.
+        """
+        lo, hi, c, tol = self.lo, self.hi, self.scale, self.tol
+        x = x0.copy()
+        low = x0 < lo
+        up = x0 > hi
+        todo = np.flatnonzero((low | up).any(axis=1))
+        active_out = np.zeros(x0.shape, dtype=bool)
+        if todo.size == 0:
+            return x, active_out
+        low, up, xt0 = low[todo], up[todo], x0[todo]
+        for _ in range(MAX_ITER):
+            active = low | up
+            keys = _row_keys(active)
+            xt = xt0.copy()
+            z = np.zeros_like(xt0)
+            order = np.argsort(keys, kind="stable")
+            sorted_keys = keys[order]
+            starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
+            ends = np.r_[starts[1:], sorted_keys.size]
+            for s, e in zip(starts, ends):
+                if sorted_keys[s] == 0:
+                    continue
+                rows = order[s:e]
+                pat = active[rows[0]]
+                inv_s, hb, idx = self._pattern(pat.tobytes(), pat)
+                lw = low[np.ix_(rows, idx)]
+                v = np.where(lw, lo[idx], hi[idx])
+                zb = (v - xt0[np.ix_(rows, idx)]) @ inv_s.T
+                xr = xt0[rows] + zb @ hb.T
+                xr[:, idx] = v
+                xt[rows] = xr
+                z[np.ix_(rows, idx)] = zb
+            new_low = z - c * (xt - lo) > tol
+            new_up = (c * (xt - hi) - z > tol) & ~new_low
+            settled = (new_low == low).all(axis=1) & (new_up == up).all(axis=1)
+            done = todo[settled]
+            x[done] = xt[settled]
+            active_out[done] = active[settled]
+            keep = ~settled
+            todo, low, up, xt0 = todo[keep], new_low[keep], new_up[keep], xt0[keep]
+            if todo.size == 0:
+                return x, active_out
+        log.debug("active set did not settle for %d rows; using BVLS", todo.size)
+        x[todo] = self._bvls(xt0)
+        active_out[todo] = (x[todo] <= lo + 1e-9) | (x[todo] >= hi - 1e-9)
+        return x, active_out
+
+    def _bvls(self, x0):
+        """Exact fallback: ``min ||R x - R x0||^2`` within bounds, row by row."""
+        out = np.empty_like(x0)
+        for r in range(x0.shape[0]):
+            res = scipy.optimize.lsq_linear(self.chol, self.chol @ x0[r], bounds=(self.lo, self.hi),
+                                            method="bvls", tol=1e-14, lsmr_tol=None)
+            out[r] = np.clip(res.x, self.lo, self.hi)
+        return out
+
+
+def _row_keys(mask):
+    """One integer per row of a bool matrix with <= 32 columns (its bit pattern)."""
+    packed = np.packbits(mask, axis=1, bitorder="little")
+    out = np.zeros(mask.shape[0], dtype=np.uint32)
+    for j in range(packed.shape[1]):
+        out |= packed[:, j].astype(np.uint32) << np.uint32(8 * j)
+    return out
+
+
+def _solver(model, names, strength):
+    key = (names, strength)
+    s = model._solvers.get(key)
+    if s is None:
+        mask = np.zeros(_N, dtype=bool)
+        for name in names:
+            k = _IDX.get(name)
+            if k is None:
+                raise HandRigError(f"cannot pin unknown DOF {name!r}", where="pins")
+            mask[k] = True
+        if len(model._solvers) > 256:
+            model._solvers.clear()
+        s = PinnedSolver(model, mask, strength)
+        model._solvers[key] = s
+    return s
+
+
+def _torque_vector(torques):
+    tau = np.zeros(_N)
+    if torques is None:
+        return tau
+    if isinstance(torques, dict):
+        for name, value in torques.items():
+            k = _IDX.get(name)
+            if k is None:
+                raise HandRigError(f"unknown DOF {name!r}", where="torques")
+            try:
+                tau[k] = value
+            except (TypeError, ValueError):
+                raise HandRigError(f"expected a number; got {value!r}",
+                                   where=f"torques.{name}") from None
+    else:
+        arr = np.asarray(torques, dtype=np.float64)
+        if arr.shape != (_N,):
+            raise HandRigError(f"expected a dict or shape ({_N},); got shape {arr.shape}",
+                               where="torques")
+        tau[:] = arr
+    if not np.isfinite(tau).all():
+        k = int(np.flatnonzero(~np.isfinite(tau))[0])
+        raise HandRigError("torque is not finite", where=f"torques.{DOF_NAMES[k]}")
+    return tau
+
+
+def _check_strength(strength):
+    s = float(strength)
+    if not np.isfinite(s) or s < 0:
+        raise HandRigError(f"must be a finite number >= 0; got {strength!r}", where="strength")
+    return s
+
+
+def _pin_warnings(model, solver, theta_p, counts=None):
+    out = []
+    lo, hi = solver.pin_lo, solver.pin_hi
+    tp = np.atleast_2d(theta_p)
+    bad = (tp < lo) | (tp > hi)
+    if not bad.any():
+        return out
+    for j in np.flatnonzero(bad.any(axis=0)):
+        name = solver.pinned_names[j]
+        if counts is None:
+            out.append(f"{name}: pinned at {tp[0, j]:.6g} deg, outside its limits "
+                       f"[{lo[j]:g}, {hi[j]:g}]; honoured")
+        else:
+            out.append(f"{name}: pinned outside its limits [{lo[j]:g}, {hi[j]:g}] in "
+                       f"{int(bad[:, j].sum())} of {tp.shape[0]} postures; honoured")
+    return out
+
+
+def solve_single(model, torques, pins, use_limits, strength):
+    """Implementation of :meth:`PostureModel.solve`.
+
+    Parameters
+    ----------
+    model : PostureModel
+        The model.
+    torques : dict or array_like or None
+        Direct torques.
+    pins : dict or None
+        DOF -> given angle (degrees).
+    use_limits : bool
+        Keep free DOFs inside their limits.
+    strength : float
+        Scale on the rule weights.
+
+    Returns
+    -------
+    PostureResult
+    """
+    x = _torque_vector(torques)
+    if strength != 1.0:
+        strength = _check_strength(strength)
+    if pins:
+        if not isinstance(pins, dict):
+            raise HandRigError("expected a dict DOF -> degrees", where="pins")
+        solver = _solver(model, frozenset(pins), strength)
+        try:
+            theta_p = np.array([pins[n] for n in solver.pinned_names], dtype=np.float64)
+        except (TypeError, ValueError):
+            bad = next(n for n in solver.pinned_names if not _is_number(pins[n]))
+            raise HandRigError(f"expected a number of degrees; got {pins[bad]!r}",
+                               where=f"pins.{bad}") from None
+        if not np.isfinite(theta_p).all():
+            bad = solver.pinned_names[int(np.flatnonzero(~np.isfinite(theta_p))[0])]
+            raise HandRigError("pinned angle is not finite", where=f"pins.{bad}")
+        x[solver.P] = theta_p
+        warnings = _pin_warnings(model, solver, theta_p)
+    else:
+        solver = _solver(model, frozenset(), strength)
+        warnings = []
+    theta = x @ solver.M + solver.c
+    active = _NO_ACTIVE
+    if use_limits:
+        free = theta[solver.F]
+        if (free < solver.lo).any() or (free > solver.hi).any():
+            free, act = solver.box_single(free)
+            theta[solver.F] = free
+            active = np.zeros(_N, dtype=bool)
+            if act is None:
+                act = (free <= solver.lo + 1e-9) | (free >= solver.hi - 1e-9)
+            active[solver.F] = act
+    r = model.A @ theta + model.b
+    energy = 0.5 * float(r @ (solver.sw * r))
+    return PostureResult(model, theta, energy, warnings, solver.pinned_names, strength, active)
+
+
+_NO_ACTIVE = np.zeros(_N, dtype=bool)
+_NO_ACTIVE.flags.writeable = False
+
+
+def _is_number(v):
+    try:
+        float(v)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def solve_batch(model, torques, pins, use_limits, strength):
+    """Implementation of :meth:`PostureModel.solve_batch`.
+
+    Parameters
+    ----------
+    model : PostureModel
+        The model.
+    torques : array_like or None
+        Shape ``(N, 25)``.
+    pins : dict or array_like or None
+        See :meth:`PostureModel.solve_batch`.
+    use_limits : bool
+        Keep free DOFs inside their limits.
+    strength : float
+        Scale on the rule weights.
+
+    Returns
+    -------
+    BatchResult
+    """
+    strength = _check_strength(strength)
+    pin_arr = None
+    if torques is None:
+        if pins is None or isinstance(pins, dict):
+            raise HandRigError("give torques of shape (N, 25) (or pins of shape (N, 25))",
+                               where="torques")
+        pin_arr = np.asarray(pins, dtype=np.float64)
+        tau = np.zeros(pin_arr.shape)
+    else:
+        tau = np.asarray(torques, dtype=np.float64)
+    if tau.ndim != 2 or tau.shape[1] != _N:
+        raise HandRigError(f"expected shape (N, {_N}); got {tau.shape}", where="torques")
+    if not np.isfinite(tau.sum()) and not np.isfinite(tau).all():
+        r, k = map(int, np.argwhere(~np.isfinite(tau))[0])
+        raise HandRigError(f"torque is not finite in row {r}", where=f"torques.{DOF_NAMES[k]}")
+    n = tau.shape[0]
+    groups = None
+    if pins is None:
+        groups = [(np.zeros(_N, dtype=bool), slice(None))]
+        pin_cols = {}
+    elif isinstance(pins, dict):
+        x_all = tau
+        pin_cols = {}
+        m = np.zeros(_N, dtype=bool)
+        groups = [(m, slice(None))]
+        for name, value in pins.items():
+            k = _IDX.get(name)
+            if k is None:
+                raise HandRigError(f"cannot pin unknown DOF {name!r}", where="pins")
+            v = np.asarray(value, dtype=np.float64)
+            if v.shape not in ((), (n,)):
+                raise HandRigError(f"expected a number or shape ({n},); got {v.shape}",
+                                   where=f"pins.{name}")
+            if not np.isfinite(v).all():
+                raise HandRigError("pinned angle is not finite", where=f"pins.{name}")
+            pin_cols[k] = v
+            m[k] = True
+    else:
+        pin_arr = np.asarray(pins, dtype=np.float64) if pin_arr is None else pin_arr
+        if pin_arr.shape != (n, _N):
+            raise HandRigError(f"expected shape ({n}, {_N}) with NaN for free DOFs; got "
+                               f"{pin_arr.shape}", where="pins")
+        if np.isinf(pin_arr).any():
+            r, k = map(int, np.argwhere(np.isinf(pin_arr))[0])
+            raise HandRigError(f"pinned angle is infinite in row {r}",
+                               where=f"pins.{DOF_NAMES[k]}")
+    at_limit = np.zeros((n, _N), dtype=bool)
+    warnings = []
+    if groups is None:
+        mask = ~np.isnan(pin_arr)
+        keys = _row_keys(mask)
+        uniq, inverse = np.unique(keys, return_inverse=True)
+        groups = [(mask[int(np.argmax(inverse == g))], np.flatnonzero(inverse == g))
+                  for g in range(uniq.size)] if uniq.size > 1 else [(mask[0], slice(None))]
+        x_all = np.where(mask, pin_arr, tau)
+        pin_cols = None
+    angles = None
+    for m, rows in groups:
+        names = frozenset(DOF_NAMES[k] for k in np.flatnonzero(m))
+        solver = _solver(model, names, strength)
+        if pin_cols is None:
+            x = x_all[rows]
+            theta_p = x[:, solver.P]
+            theta = x @ solver.M + solver.c
+        else:
+            # Dict pins: torques as given (pinned columns ignored) plus the pins' part.
+            theta_p = np.empty((n, solver.P.size))
+            for j, k in enumerate(solver.P):
+                theta_p[:, j] = pin_cols[k]
+            theta = tau @ solver.M_tau
+            theta += theta_p @ solver.M_pin
+            theta += solver.c
+        if use_limits:
+            free, act = solver.box_batch(theta[:, solver.F])
+            theta[:, solver.F] = free
+            sub = np.zeros(theta.shape, dtype=bool)
+            sub[:, solver.F] = act
+            at_limit[rows] = sub
+        if isinstance(rows, slice):
+            angles = theta
+        else:
+            if angles is None:
+                angles = np.empty((n, _N))
+            angles[rows] = theta
+        if solver.P.size:
+            warnings += _pin_warnings(model, solver, theta_p, counts=True)
+    sqrt_w = np.sqrt(model.w)
+    r = angles @ (model.A.T * sqrt_w)
+    r += model.b * sqrt_w
+    energy = 0.5 * strength * np.einsum("ij,ij->i", r, r)
+    return BatchResult(model, strength, angles, energy, at_limit, warnings)

@@ -1,0 +1,97 @@
+"""The command line: ``python -m hand_rig solve|model|demo`` and their errors."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hand_rig.cli import COMMANDS, main
+from hand_rig.core import DOF_NAMES, PostureModel
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "hand_rig", *args], cwd=ROOT,
+                          capture_output=True, text=True)
+
+
+def test_solve_prints_the_equilibrium_as_json():
+    out = run("solve", "--pin", "middle.mcp.flex=60", "--torque", "index.mcp.flex=20")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert set(doc) >= {"angles_deg", "energy", "warnings"}
+    assert list(doc["angles_deg"]) == list(DOF_NAMES)
+    ref = PostureModel.default().solve(torques={"index.mcp.flex": 20},
+                                       pins={"middle.mcp.flex": 60})
+    assert doc["angles_deg"] == pytest.approx(ref.angles_deg, abs=1e-12)
+    assert doc["energy"] == pytest.approx(ref.energy)
+
+
+def test_solve_no_limits_and_model_file(tmp_path, capsys):
+    p = tmp_path / "m.json"
+    PostureModel.default().to_json(p)
+    assert main(["solve", "--model", str(p), "--torque", "index.mcp.flex=500", "--no-limits"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["angles_deg"]["index.mcp.flex"] > 90  # beyond the limit: limits were off
+    assert main(["solve", "--pin", "index.pip.flex=150"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["angles_deg"]["index.pip.flex"] == 150
+    assert "outside its limits" in doc["warnings"][0]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["solve", "--torque", "index.mcp.flex"], "--torque: expected DOF=VALUE; got 'index.mcp.flex'"),
+    (["solve", "--pin", "index.mcp.flex=abc"], "--pin: expected a number for index.mcp.flex; got 'abc'"),
+    (["solve", "--pin", "index.mcp.flex=nan"], "--pin: expected a finite number for index.mcp.flex"),
+    (["solve", "--pin", "thumb.cmc.flex=10"], "--pin: unknown DOF 'thumb.cmc.flex'"),
+    (["solve", "--pin", "=10"], "--pin: expected DOF=VALUE; got '=10'"),
+    (["solve", "--pin", "index.mcp.flex=1", "--pin", "index.mcp.flex=2"],
+     "--pin: DOF 'index.mcp.flex' given twice"),
+    (["solve", "--model", "/nonexistent/m.json"], "/nonexistent/m.json: cannot read file"),
+    (["solve", "--strength", "-2"], "strength: must be a finite number >= 0"),
+    (["demo", "--frames", "1"], "--frames: must be >= 2; got 1"),
+])
+def test_bad_arguments_give_one_line_and_exit_2(args, message, capsys):
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0
+    assert err == f"hand_rig {args[0]}: error: {message}" or message in err
+
+
+def test_model_default_and_validate(tmp_path, capsys):
+    assert main(["model", "default"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert PostureModel.from_dict(doc).to_dict() == PostureModel.default().to_dict()
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(doc))
+    assert main(["model", "validate", str(good)]) == 0
+    assert "valid hand_rig model: 25 DOFs" in capsys.readouterr().out
+    doc["dofs"][1]["name"] = "thumb.tm.flex"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    out = run("model", "validate", str(bad))
+    assert out.returncode == 2
+    assert out.stderr.strip() == (f"hand_rig model: error: {bad}: dofs[1].name: duplicate DOF "
+                                  "'thumb.tm.flex' (also dofs[0])")
+
+
+def test_demo_runs_the_paper_experiment(tmp_path):
+    out = run("demo", "--out", str(tmp_path), "--frames", "3")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "demo_postures.json").read_text())
+    last = doc["frames"][-1]
+    assert last["angles_deg"]["middle.pip.flex"] == 95.0
+    # the unkeyed fingers followed the keyed middle finger
+    first = doc["frames"][0]
+    assert last["angles_deg"]["ring.mcp.flex"] > first["angles_deg"]["ring.mcp.flex"] + 15
+    assert len(last["keypoints_m"]) == 21
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_every_command_has_help(command):
+    out = run(command, "--help")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("usage: python -m hand_rig " + command)
