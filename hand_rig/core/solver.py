@@ -38,6 +38,7 @@ _N = len(DOF_NAMES)
 _IDX = {name: i for i, name in enumerate(DOF_NAMES)}
 MAX_ITER = 50
 _PATTERN_CACHE_SIZE = 4096
+_CHUNK = 8192  # rows per block in batch products (fits in L2 cache)
 
 
 class PostureResult:
@@ -542,6 +543,9 @@ def solve_batch(model, torques, pins, use_limits, strength):
         x_all = np.where(mask, pin_arr, tau)
         pin_cols = None
     angles = None
+    sqrt_w = np.sqrt(model.w)
+    a_w, b_w = model.A.T * sqrt_w, model.b * sqrt_w
+    energy = np.empty(n)
     for m, rows in groups:
         names = frozenset(DOF_NAMES[k] for k in np.flatnonzero(m))
         solver = _solver(model, names, strength)
@@ -550,13 +554,17 @@ def solve_batch(model, torques, pins, use_limits, strength):
             theta_p = x[:, solver.P]
             theta = x @ solver.M + solver.c
         else:
-            # Dict pins: torques as given (pinned columns ignored) plus the pins' part.
+            # Dict pins: torques as given (pinned columns ignored) plus the pins' part,
+            # in chunks that stay in cache.
             theta_p = np.empty((n, solver.P.size))
             for j, k in enumerate(solver.P):
                 theta_p[:, j] = pin_cols[k]
-            theta = tau @ solver.M_tau
-            theta += theta_p @ solver.M_pin
-            theta += solver.c
+            theta = np.empty((n, _N))
+            for s in range(0, n, _CHUNK):
+                e = min(n, s + _CHUNK)
+                t = np.matmul(tau[s:e], solver.M_tau, out=theta[s:e])
+                t += theta_p[s:e] @ solver.M_pin
+                t += solver.c
         if use_limits:
             free, act = solver.box_batch(theta[:, solver.F])
             theta[:, solver.F] = free
@@ -571,8 +579,10 @@ def solve_batch(model, torques, pins, use_limits, strength):
             angles[rows] = theta
         if solver.P.size:
             warnings += _pin_warnings(model, solver, theta_p, counts=True)
-    sqrt_w = np.sqrt(model.w)
-    r = angles @ (model.A.T * sqrt_w)
-    r += model.b * sqrt_w
-    energy = 0.5 * strength * np.einsum("ij,ij->i", r, r)
+    for s in range(0, n, _CHUNK):
+        e = min(n, s + _CHUNK)
+        r = angles[s:e] @ a_w
+        r += b_w
+        energy[s:e] = np.einsum("ij,ij->i", r, r)
+    energy *= 0.5 * strength
     return BatchResult(model, strength, angles, energy, at_limit, warnings)

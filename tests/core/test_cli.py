@@ -95,3 +95,14 @@ def test_every_command_has_help(command):
     out = run(command, "--help")
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("usage: python -m hand_rig " + command)
+
+
+def test_api_doc_names_every_public_name():
+    import hand_rig.core
+
+    text = (ROOT / "docs" / "api.md").read_text()
+    missing = [n for n in hand_rig.core.__all__ if f"`{n}" not in text]
+    assert not missing, f"docs/api.md does not document {missing}"
+    for name in COMMANDS:
+        if name in ("solve", "model", "demo"):
+            assert f"python -m hand_rig {name}" in text

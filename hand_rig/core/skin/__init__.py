@@ -1,0 +1,1 @@
+"""Skin from two range scans (paper §4): generator, IO, registration, sectioning, quality."""
