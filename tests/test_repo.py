@@ -1,0 +1,126 @@
+"""Repository consistency: manifest, package version, README and CI entry point agree."""
+
+import ast
+import re
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+MANIFEST = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+
+
+def _package_version():
+    # Read without importing, so this test needs neither bpy nor the package's deps.
+    tree = ast.parse((ROOT / "hand_rig" / "__init__.py").read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "__version__" for t in node.targets
+        ):
+            return ast.literal_eval(node.value)
+    raise AssertionError("hand_rig/__init__.py defines no __version__")
+
+
+def test_manifest_version_matches_package():
+    assert MANIFEST["version"] == _package_version()
+
+
+def test_package_version_attribute():
+    import hand_rig
+
+    assert hand_rig.__version__ == MANIFEST["version"]
+
+
+def test_manifest_fields():
+    assert MANIFEST["schema_version"] == "1.0.0"
+    assert MANIFEST["id"] == "hand_rig"
+    assert MANIFEST["type"] == "add-on"
+    assert MANIFEST["blender_version_min"] == "4.2.0"
+    assert MANIFEST["license"] == ["SPDX:GPL-3.0-or-later"]
+    assert len(MANIFEST["tagline"]) <= 64 and not MANIFEST["tagline"].endswith(".")
+    assert set(MANIFEST["permissions"]) == {"files"}
+    assert not MANIFEST["permissions"]["files"].rstrip().endswith((".", ",", ";", ":", "!"))
+    assert set(MANIFEST["platforms"]) == {"linux-x64", "windows-x64", "macos-arm64", "macos-x64"}
+
+
+def test_manifest_wheels_one_scipy_for_both_pythons_and_all_platforms():
+    wheels = [Path(w).name for w in MANIFEST["wheels"]]
+    assert all(w.startswith("./wheels/") for w in MANIFEST["wheels"])
+    names = {w.split("-")[0] for w in wheels}
+    assert names == {"scipy"}, "only scipy is shipped; numpy comes with Blender"
+    versions = {w.split("-")[1] for w in wheels}
+    assert len(versions) == 1, versions
+    combos = {(w.split("-")[2], w.split("-")[4].removesuffix(".whl")) for w in wheels}
+    assert len(combos) == len(wheels) == 8
+    for py in ("cp311", "cp313"):
+        plats = [p for c, p in combos if c == py]
+        assert len(plats) == 4, (py, plats)
+        assert sum("manylinux" in p and p.endswith("x86_64") for p in plats) == 1
+        assert sum(p == "win_amd64" for p in plats) == 1
+        assert sum(p.startswith("macosx") and p.endswith("arm64") for p in plats) == 1
+        assert sum(p.startswith("macosx") and p.endswith("x86_64") for p in plats) == 1
+
+
+def test_requirements_pin_scipy_of_the_wheels():
+    (version,) = {Path(w).name.split("-")[1] for w in MANIFEST["wheels"]}
+    for blender in ("5.3", "4.2"):
+        text = (ROOT / "requirements" / f"blender-{blender}.txt").read_text()
+        assert re.search(rf"(?m)^scipy=={re.escape(version)}$", text), blender
+    assert re.search(r"(?m)^numpy==1\.26\.4$", (ROOT / "requirements/blender-4.2.txt").read_text())
+
+
+def _readme_commands():
+    text = (ROOT / "README.md").read_text()
+    quick = re.search(r"(?ms)^## Quick start\s*$(.*?)(?=^## |\Z)", text)
+    assert quick, "README.md has no '## Quick start' section"
+    blocks = re.findall(r"(?ms)^```sh\s*$(.*?)^```\s*$", quick[1])
+    assert len(blocks) == 1, f"Quick start should have one ```sh block, found {len(blocks)}"
+    return [line.strip() for line in blocks[0].splitlines() if line.strip()]
+
+
+def test_readme_quick_start_has_exactly_demo_and_test():
+    assert _readme_commands() == ["make demo", "make test"]
+
+
+def test_ci_runs_the_readme_test_command():
+    ci = ROOT / ".ci" / "run"
+    text = ci.read_text()
+    assert text.startswith("#!/usr/bin/env bash\n") or text.startswith("#!/bin/bash\n")
+    assert "set -euo pipefail" in text
+    assert ci.stat().st_mode & 0o111, ".ci/run must be executable"
+    test_cmd = next(c for c in _readme_commands() if "test" in c)
+    commands = [line.strip() for line in text.splitlines()
+                if line.strip() and not line.lstrip().startswith("#")]
+    assert test_cmd in commands, f"{test_cmd!r} is not a command line of .ci/run"
+
+
+BLENDER_MODULES = ("bpy", "bmesh", "mathutils", "bpy_extras", "addon_utils", "gpu")
+
+# Imports every hand_rig.core module with Blender's modules made unimportable.
+_IMPORT_CORE_WITHOUT_BPY = """
+import importlib, importlib.abc, pkgutil, sys
+BLOCKED = set(sys.argv[1].split(","))
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"{name} is blocked: hand_rig.core must not need Blender")
+sys.meta_path.insert(0, Block())
+import hand_rig.core
+names = ["hand_rig.core"] + [m.name for m in pkgutil.walk_packages(hand_rig.core.__path__,
+                                                                  "hand_rig.core.")]
+for name in names:
+    importlib.import_module(name)
+leaked = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
+assert not leaked, leaked
+print(len(names), "modules")
+"""
+
+
+def test_core_imports_without_blender():
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-c", _IMPORT_CORE_WITHOUT_BPY, ",".join(BLENDER_MODULES)],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
