@@ -87,15 +87,20 @@ def run(quick=False):
     n_opt = 100 if quick else 400
     lo, hi = model.min_deg.copy(), model.max_deg.copy()
 
-    def optimiser(n, options):
+    def optimiser(n, options, shifted=False):
         xs, oks = [], []
         for i in range(n):
             tp = np.array([pins[p][i] for p in PINS])
             b_lo, b_hi = lo.copy(), hi.copy()
             b_lo[pidx] = b_hi[pidx] = tp
             g = tau[i] + g0
-            r = scipy.optimize.minimize(lambda x, g=g: 0.5 * x @ h @ x - g @ x,
-                                        np.clip(0, b_lo, b_hi), jac=lambda x, g=g: h @ x - g,
+            # shifted: the same energy minus its unconstrained minimum, 1/2 (x-u)'H(x-u),
+            # so the optimiser's relative-reduction test does not stop it at ~1e-6 deg.
+            u = np.linalg.solve(h, g) if shifted else np.zeros(N_DOF)
+            c = g - h @ u
+            r = scipy.optimize.minimize(lambda x, c=c, u=u: 0.5 * (x - u) @ h @ (x - u) - c @ x,
+                                        np.clip(0, b_lo, b_hi),
+                                        jac=lambda x, c=c, u=u: h @ (x - u) - c,
                                         method="L-BFGS-B", bounds=list(zip(b_lo, b_hi)),
                                         options=options)
             xs.append(r.x)
@@ -107,7 +112,8 @@ def run(quick=False):
     optimiser(n_opt, {})
     t_opt = (time.perf_counter() - t0) / n_opt
     # Accuracy reference: the optimiser driven to convergence (tight tolerances).
-    ref_opt, ok_opt = optimiser(n_opt, {"ftol": 0.0, "gtol": 1e-11, "maxiter": 100000})
+    ref_opt, ok_opt = optimiser(n_opt, {"ftol": 0.0, "gtol": 1e-11, "maxiter": 100000},
+                                shifted=True)
 
     # -- batch --------------------------------------------------------------------------
     model.solve_batch(tau[:1000], pins={p: v[:1000] for p, v in pins.items()})
@@ -147,5 +153,6 @@ def run(quick=False):
     rows.append(dict(name="agreement with L-BFGS-B where it converges", value=err_opt,
                      unit="deg (max)", target="<= 1e-6 deg", ok=err_opt <= 1e-6,
                      baseline=f"{int(ok_opt.sum())}/{n_opt} optimiser runs converged",
-                     note="reference run with ftol 0, gtol 1e-11; speed baseline uses defaults"))
+                     note="reference: ftol 0, gtol 1e-11 on the energy shifted by a constant; "
+                          "the speed baseline uses default options"))
     return rows

@@ -39,6 +39,7 @@ _IDX = {name: i for i, name in enumerate(DOF_NAMES)}
 MAX_ITER = 50
 _PATTERN_CACHE_SIZE = 4096
 _CHUNK = 8192  # rows per block in batch products (fits in L2 cache)
+_GATHER_BUDGET = 1 << 21  # floats per gathered block in the batched active-set step
 
 
 class PostureResult:
@@ -249,8 +250,54 @@ class PinnedSolver:
             low, up = new_low, new_up
         return self._bvls(x0[None, :])[0], None
 
+    def _fix_active(self, x0, low, up):
+        """Solve with the active DOFs at their bounds, for a batch.
+
+        Rows are grouped by their number ``k`` of active DOFs (at most ``|F|`` groups),
+        so every step is a batched array operation: gather ``S = H_FF^-1[B, B]`` per
+        row ``(r, k, k)``, solve for the multipliers ``z_B``, and update
+        ``x = x0 + H_FF^-1[:, B] z_B``.
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray
+            Shape ``(n, |F|)`` unconstrained answers.
+        low, up : numpy.ndarray
+            Shape ``(n, |F|)`` bool, DOFs held at their lower / upper bound.
+
+        Returns
+        -------
+        x, z : numpy.ndarray
+            Shape ``(n, |F|)``: the solution and the bound multipliers (0 where free).
+        """
+        active = low | up
+        counts = active.sum(axis=1)
+        x = x0.copy()
+        z = np.zeros_like(x0)
+        bound = np.where(low, self.lo, self.hi)
+        for k in np.unique(counts):
+            if k == 0:
+                continue
+            rows_all = np.flatnonzero(counts == k)
+            step = max(1, _GATHER_BUDGET // (int(k) * x0.shape[1]))
+            for s in range(0, rows_all.size, step):
+                rows = rows_all[s:s + step]
+                idx = np.argsort(~active[rows], axis=1, kind="stable")[:, :k]  # (r, k)
+                hb = self.hinv[idx]  # (r, k, |F|): rows of the symmetric inverse
+                sub = np.take_along_axis(hb, idx[:, None, :], axis=2)  # (r, k, k)
+                v = np.take_along_axis(bound[rows], idx, axis=1)
+                rhs = v - np.take_along_axis(x0[rows], idx, axis=1)
+                zb = np.linalg.solve(sub, rhs[..., None])[..., 0]
+                xr = x0[rows] + np.einsum("rk,rkm->rm", zb, hb)
+                np.put_along_axis(xr, idx, v, axis=1)
+                x[rows] = xr
+                zr = np.zeros((rows.size, x0.shape[1]))
+                np.put_along_axis(zr, idx, zb, axis=1)
+                z[rows] = zr
+        return x, z
+
     def box_batch(self, x0):
-        """Exact box-QP solutions for a batch, grouped by active pattern.
+        """Exact box-QP solutions for a batch (primal-dual active set, vectorised).
 
         Parameters
         ----------
@@ -274,33 +321,13 @@ class PinnedSolver:
             return x, active_out
         low, up, xt0 = low[todo], up[todo], x0[todo]
         for _ in range(MAX_ITER):
-            active = low | up
-            keys = _row_keys(active)
-            xt = xt0.copy()
-            z = np.zeros_like(xt0)
-            order = np.argsort(keys, kind="stable")
-            sorted_keys = keys[order]
-            starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
-            ends = np.r_[starts[1:], sorted_keys.size]
-            for s, e in zip(starts, ends):
-                if sorted_keys[s] == 0:
-                    continue
-                rows = order[s:e]
-                pat = active[rows[0]]
-                inv_s, hb, idx = self._pattern(pat.tobytes(), pat)
-                lw = low[np.ix_(rows, idx)]
-                v = np.where(lw, lo[idx], hi[idx])
-                zb = (v - xt0[np.ix_(rows, idx)]) @ inv_s.T
-                xr = xt0[rows] + zb @ hb.T
-                xr[:, idx] = v
-                xt[rows] = xr
-                z[np.ix_(rows, idx)] = zb
+            xt, z = self._fix_active(xt0, low, up)
             new_low = z - c * (xt - lo) > tol
             new_up = (c * (xt - hi) - z > tol) & ~new_low
             settled = (new_low == low).all(axis=1) & (new_up == up).all(axis=1)
             done = todo[settled]
             x[done] = xt[settled]
-            active_out[done] = active[settled]
+            active_out[done] = (low | up)[settled]
             keep = ~settled
             todo, low, up, xt0 = todo[keep], new_low[keep], new_up[keep], xt0[keep]
             if todo.size == 0:

@@ -95,16 +95,19 @@ def test_matches_lbfgsb_to_1e6_degrees():
     for _ in range(10):
         tau = rng.normal(0, 60, N)
         g = tau + g0
-        ref = scipy.optimize.minimize(lambda x, g=g: 0.5 * x @ h @ x - g @ x, np.zeros(N),
-                                      jac=lambda x, g=g: h @ x - g, method="L-BFGS-B",
+        # the same energy less a constant (its unconstrained minimum), so the optimiser's
+        # relative-reduction stop does not end it at ~1e-6 deg from the optimum
+        u = np.linalg.solve(h, g)
+        ref = scipy.optimize.minimize(lambda x, u=u: 0.5 * (x - u) @ h @ (x - u), np.zeros(N),
+                                      jac=lambda x, u=u: h @ (x - u), method="L-BFGS-B",
                                       bounds=list(zip(MODEL.min_deg, MODEL.max_deg)),
-                                      options={"ftol": 1e-16, "gtol": 1e-12, "maxiter": 10000})
+                                      options={"ftol": 0.0, "gtol": 1e-11, "maxiter": 100000})
         ours = MODEL.solve(torques=tau).angles
         if ref.success:  # compared wherever the optimiser converges
             converged += 1
             np.testing.assert_allclose(ours, ref.x, atol=1e-6)
         # where it does not, ours is no worse
-        assert 0.5 * ours @ h @ ours - g @ ours <= ref.fun + 1e-9
+        assert 0.5 * (ours - u) @ h @ (ours - u) <= ref.fun + 1e-9
     assert converged >= 7
 
 
