@@ -103,8 +103,14 @@ def run(quick=False):
                                         jac=lambda x, c=c, u=u: h @ (x - u) - c,
                                         method="L-BFGS-B", bounds=list(zip(b_lo, b_hi)),
                                         options=options)
+            # Converged = KKT holds to 1e-6 (projected gradient, torque units): where the
+            # optimiser stops earlier its own error exceeds the 1e-6 deg being compared.
+            gr = h @ r.x - g
+            at_lo, at_hi = r.x <= b_lo + 1e-12, r.x >= b_hi - 1e-12
+            pg = np.where(at_lo, np.minimum(gr, 0), np.where(at_hi, np.maximum(gr, 0), gr))
+            pg[pidx] = 0.0
             xs.append(r.x)
-            oks.append(r.success)
+            oks.append(bool(r.success) and float(np.abs(pg).max()) <= 1e-6)
         return np.array(xs), np.array(oks)
 
     # Speed baseline: the optimiser as people call it (default tolerances).
@@ -112,8 +118,8 @@ def run(quick=False):
     optimiser(n_opt, {})
     t_opt = (time.perf_counter() - t0) / n_opt
     # Accuracy reference: the optimiser driven to convergence (tight tolerances).
-    ref_opt, ok_opt = optimiser(n_opt, {"ftol": 0.0, "gtol": 1e-11, "maxiter": 100000},
-                                shifted=True)
+    ref_opt, ok_opt = optimiser(n_opt, {"ftol": 0.0, "gtol": 1e-11, "maxiter": 100000,
+                                        "maxcor": 30}, shifted=True)
 
     # -- batch --------------------------------------------------------------------------
     model.solve_batch(tau[:1000], pins={p: v[:1000] for p, v in pins.items()})
@@ -153,6 +159,6 @@ def run(quick=False):
     rows.append(dict(name="agreement with L-BFGS-B where it converges", value=err_opt,
                      unit="deg (max)", target="<= 1e-6 deg", ok=err_opt <= 1e-6,
                      baseline=f"{int(ok_opt.sum())}/{n_opt} optimiser runs converged",
-                     note="reference: ftol 0, gtol 1e-11 on the energy shifted by a constant; "
-                          "the speed baseline uses default options"))
+                     note="reference: ftol 0, gtol 1e-11, maxcor 30, converged = projected "
+                          "gradient <= 1e-6; the speed baseline uses default options"))
     return rows

@@ -170,6 +170,13 @@ class PinnedSolver:
         self.pin_lo = model.min_deg[self.P]
         self.pin_hi = model.max_deg[self.P]
         self.sw = strength * model.w
+        # Energy as a sum of squares: J = 1/2 |A_s theta + b_s|^2 with the weights folded in.
+        sq = np.sqrt(self.sw)
+        self.A_s = model.A * sq[:, None]
+        self.b_s = model.b * sq
+        # Limits over all 25 DOFs, open for the pinned ones (a cheap feasibility test).
+        self.lo_full = np.where(self.pinned, -np.inf, model.min_deg)
+        self.hi_full = np.where(self.pinned, np.inf, model.max_deg)
         # Torques on pinned DOFs do nothing: the same map with those rows zeroed lets
         # a batch use the caller's torque array as it is (no copy).
         self.M_tau = self.M.copy()
@@ -409,10 +416,10 @@ def _check_strength(strength):
 def _pin_warnings(model, solver, theta_p, counts=None):
     out = []
     lo, hi = solver.pin_lo, solver.pin_hi
+    if not ((theta_p < lo).any() or (theta_p > hi).any()):
+        return out
     tp = np.atleast_2d(theta_p)
     bad = (tp < lo) | (tp > hi)
-    if not bad.any():
-        return out
     for j in np.flatnonzero(bad.any(axis=0)):
         name = solver.pinned_names[j]
         if counts is None:
@@ -467,17 +474,15 @@ def solve_single(model, torques, pins, use_limits, strength):
         warnings = []
     theta = x @ solver.M + solver.c
     active = _NO_ACTIVE
-    if use_limits:
-        free = theta[solver.F]
-        if (free < solver.lo).any() or (free > solver.hi).any():
-            free, act = solver.box_single(free)
-            theta[solver.F] = free
-            active = np.zeros(_N, dtype=bool)
-            if act is None:
-                act = (free <= solver.lo + 1e-9) | (free >= solver.hi - 1e-9)
-            active[solver.F] = act
-    r = model.A @ theta + model.b
-    energy = 0.5 * float(r @ (solver.sw * r))
+    if use_limits and ((theta < solver.lo_full).any() or (theta > solver.hi_full).any()):
+        free, act = solver.box_single(theta[solver.F])
+        theta[solver.F] = free
+        active = np.zeros(_N, dtype=bool)
+        if act is None:
+            act = (free <= solver.lo + 1e-9) | (free >= solver.hi - 1e-9)
+        active[solver.F] = act
+    r = solver.A_s @ theta + solver.b_s
+    energy = 0.5 * float(r @ r)
     return PostureResult(model, theta, energy, warnings, solver.pinned_names, strength, active)
 
 

@@ -101,9 +101,14 @@ def test_matches_lbfgsb_to_1e6_degrees():
         ref = scipy.optimize.minimize(lambda x, u=u: 0.5 * (x - u) @ h @ (x - u), np.zeros(N),
                                       jac=lambda x, u=u: h @ (x - u), method="L-BFGS-B",
                                       bounds=list(zip(MODEL.min_deg, MODEL.max_deg)),
-                                      options={"ftol": 0.0, "gtol": 1e-11, "maxiter": 100000})
+                                      options={"ftol": 0.0, "gtol": 1e-11, "maxiter": 100000,
+                                               "maxcor": 30})
         ours = MODEL.solve(torques=tau).angles
-        if ref.success:  # compared wherever the optimiser converges
+        grad = h @ (ref.x - u)
+        at_lo, at_hi = ref.x <= MODEL.min_deg + 1e-12, ref.x >= MODEL.max_deg - 1e-12
+        pg = np.where(at_lo, np.minimum(grad, 0), np.where(at_hi, np.maximum(grad, 0), grad))
+        # compared wherever the optimiser converges (KKT to 1e-6 in torque units)
+        if ref.success and np.abs(pg).max() <= 1e-6:
             converged += 1
             np.testing.assert_allclose(ours, ref.x, atol=1e-6)
         # where it does not, ours is no worse
