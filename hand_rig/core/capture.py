@@ -186,9 +186,9 @@ def check_units(angles, where, unit="deg"):
     if finite.size == 0:
         return angles, False
     biggest = float(np.max(np.abs(finite)))
-    with np.errstate(all="ignore"):
-        ranges = np.nanmax(angles, axis=0) - np.nanmin(angles, axis=0)
-    moving = float(np.nanmax(ranges)) if np.isfinite(ranges).any() else 0.0
+    cols = np.isfinite(angles).any(axis=0)
+    ranges = np.nanmax(angles[:, cols], axis=0) - np.nanmin(angles[:, cols], axis=0)
+    moving = float(ranges.max())
     if biggest <= RADIANS_MAX_ABS and moving >= RADIANS_MIN_RANGE:
         msg = (f"angles look like radians (largest |angle| {biggest:.3g} while joints move "
                f"by up to {moving:.3g}); hand_rig captures are in degrees")

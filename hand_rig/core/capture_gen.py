@@ -91,33 +91,6 @@ DROPOUT = 0.01
 MARKER_JITTER_M = 0.0003
 
 
-def true_angles(motion, s):
-    """Noise-free angles of a motion at closing parameters ``s``.
-
-    Parameters
-    ----------
-    motion : str
-        A key of :data:`MOTIONS`.
-    s : array_like
-        Shape ``(N,)`` in ``[0, 1]``.
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape ``(N, 25)`` degrees.
-    """
-    if motion not in MOTIONS:
-        raise HandRigError(f"unknown motion {motion!r}; expected one of {', '.join(MOTIONS)}",
-                           where="motion")
-    s = np.asarray(s, dtype=np.float64)
-    q = np.zeros((s.size, len(DOF_NAMES)))
-    for dof, (a, b) in MOTIONS[motion].items():
-        q[:, _IDX[dof]] = a + (b - a) * s
-    for dep, drv, slope, icpt in TRUE_RULES:
-        q[:, _IDX[dep]] = slope * q[:, _IDX[drv]] + icpt
-    return q
-
-
 def generate(motion, n_cycles=3, seed=0, rule_noise_deg=RULE_NOISE_DEG,
              measure_noise_deg=MEASURE_NOISE_DEG, dropout=DROPOUT):
     """One synthetic capture sequence.
@@ -144,6 +117,9 @@ def generate(motion, n_cycles=3, seed=0, rule_noise_deg=RULE_NOISE_DEG,
     cycle : numpy.ndarray
         Shape ``(N,)`` cycle of each frame.
     """
+    if motion not in MOTIONS:
+        raise HandRigError(f"unknown motion {motion!r}; expected one of {', '.join(MOTIONS)}",
+                           where="motion")
     rng = np.random.default_rng(seed)
     s_all, cyc = [], []
     for c in range(n_cycles):
@@ -220,7 +196,7 @@ def markers_csv(points, cycle, comment="", dims="xyz"):
     str
     """
     header = ["frame", "cycle"] + [f"{p}.{a}" for p in POINT_NAMES for a in dims]
-    rows = [[i, int(cycle[i])] + [_fmt(v, 6) for v in points[i].ravel()]
+    rows = [[i, int(cycle[i])] + [_fmt(v, 8) for v in points[i].ravel()]
             for i in range(len(points))]
     return _csv_text(header, rows, comment)
 

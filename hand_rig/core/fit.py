@@ -243,17 +243,32 @@ def propose_pairs(angles_deg, max_pairs=12, min_abs_r=0.8):
         ``(dof_a, dof_b, r)``, strongest first; ``dof_a`` is the more distal DOF
         (later in SPEC order), written with the positive coefficient.
     """
+    if isinstance(max_pairs, bool) or not isinstance(max_pairs, int) or max_pairs < 1:
+        raise HandRigError(f"must be an integer >= 1; got {max_pairs!r}", where="max_pairs")
+    if not (isinstance(min_abs_r, (int, float)) and 0.0 <= min_abs_r <= 1.0):
+        raise HandRigError(f"must be a number in [0, 1]; got {min_abs_r!r}", where="min_abs_r")
     x = np.asarray(angles_deg, dtype=np.float64)
-    with np.errstate(all="ignore"):
-        rng = np.nanmax(x, axis=0) - np.nanmin(x, axis=0)
-    moving = np.flatnonzero(np.nan_to_num(rng) >= MIN_RANGE_DEG)
+    if x.ndim != 2 or x.shape[1] != _N:
+        raise HandRigError(f"expected angles of shape (N, {_N}); got {x.shape}",
+                           where="angles_deg")
+    rng = np.zeros(x.shape[1])
+    cols = np.isfinite(x).any(axis=0)
+    rng[cols] = np.nanmax(x[:, cols], axis=0) - np.nanmin(x[:, cols], axis=0)
+    moving = np.flatnonzero(rng >= MIN_RANGE_DEG)
     found = []
+    xm = x[:, moving]
+    dense = bool(np.isfinite(xm).all()) and len(moving) > 1
+    full = np.corrcoef(xm.T) if dense else None  # no NaN: one matrix for every pair
     for ii, a in enumerate(moving):
-        for b in moving[ii + 1:]:
-            ok = np.isfinite(x[:, a]) & np.isfinite(x[:, b])
-            if ok.sum() < MIN_SAMPLES:
-                continue
-            r = np.corrcoef(x[ok, a], x[ok, b])[0, 1]
+        for jj in range(ii + 1, len(moving)):
+            b = moving[jj]
+            if dense:
+                r = full[ii, jj]
+            else:
+                ok = np.isfinite(x[:, a]) & np.isfinite(x[:, b])
+                if ok.sum() < MIN_SAMPLES:
+                    continue
+                r = np.corrcoef(x[ok, a], x[ok, b])[0, 1]
             if np.isfinite(r) and abs(r) >= min_abs_r:
                 found.append((DOF_NAMES[b], DOF_NAMES[a], float(r)))
     found.sort(key=lambda t: -abs(t[2]))
@@ -300,10 +315,15 @@ def fit_line(samples):
         Variance fraction along the fitted line/plane (None for ``k == 1``).
     mean : numpy.ndarray
     """
-    mean = samples.mean(axis=0)
-    d = samples - mean
-    cov = d.T @ d / samples.shape[0]
-    if samples.shape[1] == 1:
+    return _tls(np.ascontiguousarray(np.asarray(samples, dtype=np.float64).T))
+
+
+def _tls(rows):
+    """:func:`fit_line` on samples stored as rows ``(k, n)`` (contiguous per DOF)."""
+    mean = rows.mean(axis=1)
+    d = rows - mean[:, None]
+    cov = (d @ d.T) / rows.shape[1]
+    if rows.shape[0] == 1:
         return np.ones(1), -float(mean[0]), float(cov[0, 0]), None, mean
     evals, evecs = np.linalg.eigh(cov)
     c = evecs[:, 0]
@@ -367,27 +387,29 @@ def fit_rules(angles_deg, rules, weighting="precision", tolerance_deg=TOLERANCE_
     if x.ndim != 2 or x.shape[1] != _N:
         raise HandRigError(f"expected angles of shape (N, {_N}); got {x.shape}",
                            where="angles_deg")
-    finite = np.isfinite(x)
     fits = []
     for r, rule in enumerate(rules):
         dofs = tuple(rule.terms)
         cols = [_DOF_INDEX[d] for d in dofs]
         label = " ~ ".join(dofs)
-        ok = finite[:, cols].all(axis=1)
-        n = int(ok.sum())
+        sub = x[:, cols].T  # (k, N), one gather per rule
+        fin = np.isfinite(sub)
+        ok = fin.all(axis=0)
+        n = int(np.count_nonzero(ok))
         problem = ""
         if n < MIN_SAMPLES:
-            missing = [d for d, c in zip(dofs, cols) if not finite[:, c].any()]
+            missing = [d for d, f in zip(dofs, fin) if not f.any()]
             problem = (f"{missing[0]} is not in the capture" if missing else
                        f"only {n} sample(s) with every DOF captured (need {MIN_SAMPLES})")
         else:
-            s = x[ok][:, cols]
+            s = np.ascontiguousarray(sub if n == x.shape[0] else sub[:, ok])
             if len(cols) > 1:
-                rng = s.max(axis=0) - s.min(axis=0)
+                rng = np.array([row.max() - row.min() for row in s])
                 still = [d for d, v in zip(dofs, rng) if v < min_range_deg]
                 if still:
-                    problem = (f"{still[0]} never moves (range {float(rng[dofs.index(still[0])]):.2g}"
-                               f" deg < {min_range_deg:g}): the line is undetermined")
+                    moved = float(rng[dofs.index(still[0])])
+                    problem = (f"{still[0]} never moves (range {moved:.2g} deg < "
+                               f"{min_range_deg:g}): the line is undetermined")
         if problem:
             msg = f"rule {r} ({label}): not fitted, kept from the rule set: {problem}"
             log.warning(msg)
@@ -397,17 +419,20 @@ def fit_rules(angles_deg, rules, weighting="precision", tolerance_deg=TOLERANCE_
                                 source=rule.source))
             continue
         dropped = x.shape[0] - n
-        coef, gamma, disp, expl, mean = fit_line(s)
+        coef, gamma, disp, expl, mean = _tls(s)
         warn = ""
         if dropped:
             warn = f"rule {r} ({label}): {dropped} row(s) with NaN in its DOFs ignored"
         fits.append(RuleFit(dofs, coef, gamma, n, float(np.sqrt(disp)), disp, expl,
-                            warning=warn, mean=mean))
+                            warning=warn, mean=mean, source=rule.source))
     _rule_weights(fits, weighting, tolerance_deg, floor_deg)
     for f in fits:
         if f.fitted:
+            if f.source.startswith("fitted ("):  # refitting a fitted model: keep the origin
+                f.source = f.source.partition("; rule from: ")[2]
             f.source = (f"fitted (TLS, n={f.n}, rms {f.rms_deg:.2f} deg, "
-                        f"weighting {weighting})")
+                        f"weighting {weighting})" + (f"; rule from: {f.source}"
+                                                     if f.source else ""))
     return fits
 
 

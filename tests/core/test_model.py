@@ -122,3 +122,17 @@ def test_non_finite_values_from_python_are_refused(doc):
     d = _bad(doc, lambda d: d["dofs"][0].update(stiffness=float("nan")))
     with pytest.raises(HandRigError, match=r"dofs\[0\] \(thumb.tm.flex\)\.stiffness: expected a finite"):
         PostureModel.from_dict(d)
+
+
+def test_atomic_writes_leave_no_temporary_and_use_the_umask(tmp_path):
+    import os
+    import stat
+
+    from hand_rig.core.jsonio import write_atomic
+
+    p = tmp_path / "out.json"
+    write_atomic(p, "{}")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
+    assert [q.name for q in tmp_path.iterdir()] == ["out.json"]

@@ -1,0 +1,242 @@
+"""Held-out evaluation of fitted models, and the fit / evaluate commands."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hand_rig.cli import main
+from hand_rig.core import DOF_NAMES, HandRigError, PostureModel
+from hand_rig.core.capture import Capture, read_capture
+from hand_rig.core.capture_gen import MOTIONS
+from hand_rig.core.evaluate import (
+    PIN_PRESETS,
+    Baselines,
+    cross_validate,
+    evaluate,
+    format_table,
+    pin_dofs,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLES = ROOT / "samples" / "capture"
+ANGLE_FILES = [str(SAMPLES / f"{m}.csv") for m in MOTIONS]
+IDX = {n: i for i, n in enumerate(DOF_NAMES)}
+
+
+@pytest.fixture(scope="module")
+def captures():
+    return [read_capture(p) for p in ANGLE_FILES]
+
+
+@pytest.mark.parametrize("cv", ["file", "cycle"])
+@pytest.mark.parametrize("preset", sorted(PIN_PRESETS))
+def test_fitted_model_beats_rest_and_mean_baselines(captures, preset, cv):
+    res = cross_validate(captures, pins=preset, cv=cv)
+    m = res["methods"]
+    assert res["cv"] == cv and res["frames"] > 150
+    for stat in ("rms_deg", "p95_deg"):
+        assert m["model"][stat] < 0.7 * m["rest"][stat], (preset, cv, stat)
+        assert m["model"][stat] < 0.8 * m["mean"][stat], (preset, cv, stat)
+    assert len(res["folds"]) == (4 if cv == "file" else 3)
+    assert all(m[k]["n"] == m["model"]["n"] for k in m)  # same cells for every method
+
+
+def test_fitted_model_predicts_followers_almost_to_the_noise(captures):
+    # With the middle finger pinned, ring and little follow fitted rules: errors near the
+    # noise level (1.2 deg measurement + 0.6 deg rule violation per link of the chain).
+    res = cross_validate(captures, pins="paper", cv="cycle")
+    per = res["per_dof"]["model"]
+    assert per["ring.mcp.flex"] < 4.0 and per["little.pip.flex"] < 6.0
+    assert per["ring.mcp.flex"] < 0.2 * res["per_dof"]["mean"]["ring.mcp.flex"]
+
+
+def test_default_model_is_worse_than_the_fitted_one(captures):
+    train = np.concatenate([c.angles_deg for c in captures])
+    fitted = cross_validate(captures, pins="paper", cv="file")["methods"]["model"]["rms_deg"]
+    default = evaluate(PostureModel.default(), train, train)["methods"]["model"]["rms_deg"]
+    assert fitted < default
+
+
+def test_linear_baseline_is_exact_on_linear_data():
+    rng = np.random.default_rng(0)
+    x = np.zeros((60, 25))
+    x[:, IDX["middle.mcp.flex"]] = rng.uniform(0, 80, 60)
+    x[:, IDX["ring.mcp.flex"]] = 0.9 * x[:, IDX["middle.mcp.flex"]] + 4.0
+    base = Baselines(x, ["middle.mcp.flex"])
+    pred = base.predict("linear", x)
+    np.testing.assert_allclose(pred[:, IDX["ring.mcp.flex"]], x[:, IDX["ring.mcp.flex"]],
+                               atol=1e-9)
+    np.testing.assert_allclose(base.predict("mean", x[:2])[0], x.mean(axis=0))
+    assert not base.predict("rest", x[:3]).any()
+
+
+def test_frames_missing_a_pinned_dof_are_skipped(captures):
+    test = captures[0].angles_deg.copy()
+    test[:5, IDX["middle.mcp.flex"]] = np.nan
+    res = evaluate(PostureModel.default(), test, test, pins="paper")
+    assert res["skipped_frames"] >= 5
+    assert res["frames"] + res["skipped_frames"] == len(test)
+
+
+def test_pin_presets():
+    assert pin_dofs("paper") == tuple(n for n in DOF_NAMES if n.split(".")[0] in
+                                      ("thumb", "middle"))
+    assert len(pin_dofs("one-per-finger")) == 5
+    assert "index.mcp.abd" in pin_dofs("proximal-only")
+    assert pin_dofs("index.mcp.flex, ring.pip.flex") == ("index.mcp.flex", "ring.pip.flex")
+
+
+@pytest.mark.parametrize("spec, match", [
+    ("wrist", r"pins: unknown preset or DOF 'wrist'; presets: paper"),
+    ("index.mcp.flex,index.mcp.flex", r"pins: a DOF is listed twice"),
+    (",", r"pins: no DOF given"),
+    (list(DOF_NAMES), r"every DOF is pinned"),
+])
+def test_pin_errors(spec, match):
+    with pytest.raises(HandRigError, match=match):
+        pin_dofs(spec)
+
+
+def test_evaluation_errors(captures):
+    x = np.zeros((4, 25))
+    x[:, IDX["middle.mcp.flex"]] = np.nan
+    with pytest.raises(HandRigError, match=r"t.csv: no frame has every pinned DOF captured "
+                                           r"\(middle.mcp.flex is not in the capture\)"):
+        evaluate(PostureModel.default(), x, x, where="t.csv")
+    one = Capture("one.csv", np.zeros((6, 25)))
+    with pytest.raises(HandRigError, match=r"cv: cross-validation by cycle needs a 'cycle'"):
+        cross_validate([one], cv="cycle")
+    with pytest.raises(HandRigError, match=r"two.csv: 2 frames cannot make 3 blocks"):
+        cross_validate([Capture("two.csv", np.zeros((2, 25)))], cv="block")
+    with pytest.raises(HandRigError, match=r"cv: leave-one-file-out needs at least 2 files"):
+        cross_validate([one], cv="file")
+    with pytest.raises(HandRigError, match=r"cv: cv must be one of auto, file, cycle, block"):
+        cross_validate(captures, cv="none")
+
+
+def test_a_capture_without_cycles_is_cross_validated_by_blocks(captures):
+    plain = Capture("clip", captures[0].angles_deg)  # no cycle numbers (like a BVH clip)
+    res = cross_validate([plain], pins="one-per-finger")
+    assert res["cv"] == "block" and len(res["folds"]) == 3
+    assert res["frames"] + res["skipped_frames"] == plain.n_frames
+    m = res["methods"]
+    assert m["model"]["rms_deg"] < 0.5 * m["mean"]["rms_deg"]
+
+
+def test_table_lists_every_method(captures):
+    text = format_table(cross_validate(captures[:2], pins="one-per-finger"))
+    for name in ("posture model", "rest posture", "training mean", "linear regression"):
+        assert name in text
+
+
+# -- command line -----------------------------------------------------------------------
+def test_cli_fit_writes_a_valid_model_and_a_report(tmp_path, capsys):
+    out = tmp_path / "fitted.json"
+    rep = tmp_path / "report"
+    assert main(["fit", *ANGLE_FILES, "--out", str(out), "--report", str(rep)]) == 0
+    model = PostureModel.from_json(out)
+    assert len(model.constraints) == len(PostureModel.default().constraints)
+    stdout = capsys.readouterr().out
+    assert "| 10 | ring.mcp.flex ~ middle.mcp.flex |" in stdout
+    summary = json.loads((rep / "summary.json").read_text())
+    assert summary["rules"][10]["slope"] == pytest.approx(0.98, abs=0.02)
+    pngs = sorted(rep.glob("rule_*.png"))
+    assert len(pngs) == 14  # one per pair rule; single-DOF rules have no scatter
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert "| # | rule |" in (rep / "summary.md").read_text()
+
+
+def test_cli_fit_propose_and_weighting(tmp_path):
+    out = tmp_path / "p.json"
+    assert main(["fit", ANGLE_FILES[0], "--rules", "propose", "--max-pairs", "5",
+                 "--weighting", "paper", "--out", str(out)]) == 0
+    model = PostureModel.from_json(out)
+    assert len(model.constraints) == 5
+    assert max(c.weight for c in model.constraints) == 1.0
+
+
+def test_cli_fit_markers_input(tmp_path):
+    out = tmp_path / "m.json"
+    assert main(["fit", str(SAMPLES / "fist_markers.csv"), str(SAMPLES / "fist_markers_2d.csv"),
+                 "--rules", str(_pairs_file(tmp_path)), "--out", str(out)]) == 0
+    c = PostureModel.from_json(out).constraints[0]
+    slope = -c.terms["ring.pip.flex"] / c.terms["ring.dip.flex"]
+    assert slope == pytest.approx(0.68, abs=0.03)
+
+
+def _pairs_file(tmp_path):
+    p = tmp_path / "pairs.json"
+    p.write_text(json.dumps({"pairs": [["ring.dip.flex", "ring.pip.flex"]]}))
+    return p
+
+
+def test_cli_evaluate_prints_the_table_and_writes_a_report(tmp_path, capsys):
+    rep = tmp_path / "ev"
+    assert main(["evaluate", "default", *ANGLE_FILES, "--pins", "paper", "--report",
+                 str(rep)]) == 0
+    out = capsys.readouterr().out
+    assert "pins: paper (9 DOFs); cv: file" in out and "| posture model |" in out
+    doc = json.loads((rep / "evaluation.json").read_text())
+    assert doc["methods"]["model"]["rms_deg"] < doc["methods"]["mean"]["rms_deg"]
+    assert (rep / "evaluation.png").read_bytes()[:4] == b"\x89PNG"
+    assert main(["evaluate", "default", ANGLE_FILES[0], "--cv", "none", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["cv"] == "none" and doc["pins"][0] == "thumb.tm.flex"
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["fit", "{radians}", "--out", "{out}"], "angles look like radians"),
+    (["fit", "{missing}", "--out", "{out}"], "cannot read file"),
+    (["fit", ANGLE_FILES[0], "--rules", "{missing}", "--out", "{out}"], "cannot read file"),
+    (["fit", ANGLE_FILES[0], "--rules", "propose", "--min-r", "1.1", "--out", "{out}"],
+     "min_abs_r: must be a number in [0, 1]"),
+    (["fit", ANGLE_FILES[2], "--rules", "propose", "--min-r", "1.0", "--out", "{out}"],
+     "no DOF pair correlates with |r| >= 1"),
+    (["evaluate", "default", ANGLE_FILES[0], "--pins", "knuckles"], "unknown preset or DOF"),
+])
+def test_cli_errors_are_one_line_and_exit_2(tmp_path, capsys, argv, match):
+    rad = tmp_path / "rad.csv"
+    rad.write_text("index.mcp.flex,index.pip.flex\n0.1,0.2\n1.2,1.5\n")
+    subs = {"{radians}": str(rad), "{out}": str(tmp_path / "o.json"),
+            "{missing}": str(tmp_path / "missing.json")}
+    assert main([subs.get(a, a) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert match in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o.json").exists()  # nothing half-written
+
+
+def test_marker_captures_fit_and_evaluate():
+    caps = [read_capture(SAMPLES / "fist_markers.csv"),
+            read_capture(SAMPLES / "fist_markers_2d.csv")]
+    res = cross_validate(caps, pins="one-per-finger", cv="cycle")
+    m = res["methods"]
+    assert m["model"]["rms_deg"] < 0.3 * m["mean"]["rms_deg"]
+    assert m["model"]["rms_deg"] < 0.2 * m["rest"]["rms_deg"]
+
+
+def test_report_without_matplotlib_says_so_before_writing_anything(tmp_path, capsys,
+                                                                    monkeypatch):
+    import sys
+
+    for name in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import fails as if not installed
+    out = tmp_path / "m.json"
+    assert main(["fit", ANGLE_FILES[0], "--out", str(out), "--report", str(tmp_path / "r")]) == 2
+    assert "--report: the picture report needs matplotlib" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["fit", ANGLE_FILES[0], "--out", str(out), "--report", str(tmp_path / "r"),
+                 "--no-pictures"]) == 0
+    assert (tmp_path / "r" / "summary.md").exists() and not list((tmp_path / "r").glob("*.png"))
+
+
+def test_bvh_without_blender_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "bpy", None)  # as in a Python without Blender
+    p = tmp_path / "clip.bvh"
+    p.write_text("HIERARCHY\n")
+    assert main(["fit", str(p), "--out", str(tmp_path / "o.json")]) == 2
+    assert "clip.bvh: BVH input needs Blender's Python (bpy)" in capsys.readouterr().err
