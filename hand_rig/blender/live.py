@@ -1,0 +1,739 @@
+"""The live equilibrium solve: handlers that keep every hand's free joints solved.
+
+Which handlers, and why (facts of SPEC §7; see docs/animator.md):
+
+``frame_change_pre``
+    Runs before the new frame is evaluated, so writes made here are part of that
+    frame's only depsgraph pass (``frame_change_post`` writes would cost a second
+    pass). Animated values are not yet those of the new frame (and are never flushed
+    to the original data during ``render(animation=True)``), so every animated input
+    — keyed rotations, torques, pin flags — is read by evaluating its F-curve at the
+    scene's frame. Free DOFs have no F-curve, so nothing overwrites what we write.
+``depsgraph_update_post``
+    Interactive edits (a slider, rotating a keyed bone, a torque typed in) without a
+    frame change. Inputs are read from the original data, which the active depsgraph
+    keeps at the current frame's animated values. A write here makes Blender run
+    one extra pass without callbacks, so it cannot re-trigger itself; writes happen
+    only when a value changes. Skipped while a render runs.
+``undo_post``, ``redo_post``, ``load_post``, ``render_complete``, ``render_cancel``
+    Re-solve from the restored original data.
+
+Nothing keeps PoseBone, F-curve or action references across calls; models and
+skeletons are cached by their JSON text. A failure of one rig is caught, logged
+once and stored on the object (``hand_rig_error``); other rigs keep working.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from array import array
+
+import bpy
+import numpy as np
+from bpy.app.handlers import persistent
+
+from ..core.errors import HandRigError
+from ..core.model import PostureModel
+from ..core.skeleton import DOF_NAMES, LINKS, Skeleton
+from . import anim, props
+from .props import DOF_SLOTS
+
+log = logging.getLogger(__name__)
+
+CLASSES = ()
+
+_N = len(DOF_NAMES)
+_CACHE_MAX = 32
+
+_MODELS = {}
+_SKELETONS = {}
+#: Object name -> RigState; plain data only (no Blender references).
+_STATE = {}
+_RENDERING = [False]
+_SUSPENDED = [0]
+
+
+class suspended:
+    """Context manager: no live solve inside (while a rig is being built or baked)."""
+
+    def __enter__(self):
+        _SUSPENDED[0] += 1
+        return self
+
+    def __exit__(self, *exc):
+        _SUSPENDED[0] -= 1
+        return False
+
+
+class RigState:
+    """What the live solve remembers about one rig between calls (plain data only)."""
+
+    __slots__ = ("result", "error", "warnings", "model_text", "model", "skel_text",
+                 "skeleton", "signs", "bone_keys", "pidx", "plan_key", "plan")
+
+    def __init__(self):
+        self.result = None
+        self.error = ""
+        self.warnings = ()
+        self.model_text = None
+        self.model = None
+        self.skel_text = None
+        self.skeleton = None
+        self.signs = None
+        self.bone_keys = None
+        self.pidx = None
+        self.plan_key = None
+        self.plan = None
+
+
+def state(ob):
+    """The :class:`RigState` of a rig object (created on first use).
+
+    Parameters
+    ----------
+    ob : bpy.types.Object
+
+    Returns
+    -------
+    RigState
+    """
+    key = ob.name_full
+    st = _STATE.get(key)
+    if st is None:
+        if len(_STATE) > 4096:
+            _STATE.clear()
+        st = _STATE[key] = RigState()
+    return st
+
+
+def _cached(cache, text, parse):
+    obj = cache.get(text)
+    if obj is None:
+        if len(cache) >= _CACHE_MAX:
+            cache.clear()
+        obj = cache[text] = parse(text)
+    return obj
+
+
+def _parse_skeleton(text):
+    import json
+
+    try:
+        data = json.loads(text)
+    except ValueError as exc:
+        raise HandRigError(f"not valid JSON ({exc})", where=props.KEY_SKELETON) from None
+    try:
+        return Skeleton.from_placement(data)
+    except HandRigError as exc:
+        raise HandRigError(str(exc), where=props.KEY_SKELETON) from None
+
+
+def rig_data(ob, st=None):
+    """Skeleton and posture model embedded in a hand's armature (cached by text).
+
+    Parameters
+    ----------
+    ob : bpy.types.Object
+        A hand_rig armature.
+    st : RigState, optional
+        Its state (looked up when omitted).
+
+    Returns
+    -------
+    tuple of (Skeleton, PostureModel)
+
+    Raises
+    ------
+    HandRigError
+        Not a hand_rig armature, or its embedded JSON is invalid.
+    """
+    if not props.is_hand(ob):
+        what = "no object" if ob is None else f"{ob.type.lower()} object {ob.name!r}"
+        raise HandRigError(f"not a hand_rig armature ({what}; create one with "
+                           "Add > Armature > Hand Rig)", where=None if ob is None else ob.name)
+    arm = ob.data
+    st = st or state(ob)
+    skel_text = arm.get(props.KEY_SKELETON)
+    model_text = arm.get(props.KEY_MODEL)
+    if skel_text != st.skel_text or model_text != st.model_text:
+        for key, text in ((props.KEY_SKELETON, skel_text), (props.KEY_MODEL, model_text)):
+            if not isinstance(text, str):
+                raise HandRigError(f"expected the embedded JSON text; got "
+                                   f"{type(text).__name__}", where=f"{arm.name}[{key!r}]")
+        skeleton = _cached(_SKELETONS, skel_text, _parse_skeleton)
+        model = _cached(_MODELS, model_text,
+                        lambda t: PostureModel.from_json_text(t, where=props.KEY_MODEL))
+        # A Python list: the per-frame path avoids small numpy calls (cold caches after a
+        # big mesh deform make each one cost microseconds).
+        st.skeleton, st.model, st.signs = skeleton, model, skeleton.abd_signs.tolist()
+        st.skel_text, st.model_text = skel_text, model_text
+    return st.skeleton, st.model
+
+
+def _bone_index(ob, st, skeleton):
+    """Pose-bone index of every link (cached by the bone names); a missing one is an error."""
+    bones = ob.pose.bones
+    keys = tuple(bones.keys())
+    if keys != st.bone_keys:
+        st.bone_keys, st.pidx = None, None
+        where = {n: i for i, n in enumerate(keys)}
+        names = skeleton.bone_names
+        missing = [n for n in names if n not in where]
+        if missing:
+            raise HandRigError(f"bone {missing[0]!r} is missing (deleted or renamed?)"
+                               + (f" and {len(missing) - 1} more" if len(missing) > 1 else "")
+                               + "; rebuild the hand or rename the bone back", where=ob.name)
+        st.pidx = [where[n] for n in names]
+        st.bone_keys = keys
+    return bones, st.pidx
+
+
+def _bones(ob, skeleton):
+    """Pose bones in link order (fetched for this call only, never kept)."""
+    bones, pidx = _bone_index(ob, state(ob), skeleton)
+    return [bones[i] for i in pidx]
+
+
+class _Plan:
+    """How to read each DOF's inputs on one rig (indices and names only).
+
+    Rows are split by how they are read, so the per-frame loops stay short:
+    ``t_static`` ``(k, bone slot, key)``, ``t_anim`` ``(k, fcurve, bone slot, key)``,
+    ``p_keyed`` ``(k, fcurve, flat)``, ``p_static`` ``(k, bone slot, key, flat)`` and
+    ``p_anim`` ``(k, fcurve, bone slot, key, flat)``; ``flat`` indexes the
+    ``rotation_euler`` buffer of all pose bones.
+    """
+
+    __slots__ = ("rows", "dof_bones", "fc_check", "keyed", "t_static", "t_anim", "p_keyed",
+                 "p_static", "p_anim", "kflat")
+
+
+def _plan(ob, st, skeleton, fcurves, pin_keyed):
+    """Per-DOF read plan, cached per (bones, action, curve count, pin-keyed setting)."""
+    if fcurves is not None:
+        ad = ob.animation_data
+        key = (st.bone_keys, ad.action.as_pointer(), len(fcurves), pin_keyed)
+    else:
+        key = (st.bone_keys, None, 0, pin_keyed)
+    if st.plan_key == key:
+        return st.plan
+    side = skeleton.side
+    paths = {}
+    for s in DOF_SLOTS:
+        b = s.bone(side)
+        paths[(f'pose.bones["{b}"].rotation_euler', s.axis)] = ("rot", s.k)
+        paths[(f'pose.bones["{b}"]["{s.torque_key}"]', 0)] = ("torque", s.k)
+        paths[(f'pose.bones["{b}"]["{s.pin_key}"]', 0)] = ("pin", s.k)
+    found, check = {}, []
+    for i, fc in enumerate(fcurves or ()):
+        hit = paths.get((fc.data_path, fc.array_index))
+        if hit is not None and not fc.mute:
+            found[hit] = i
+            check.append((i, fc.data_path, fc.array_index))
+    plan = _Plan()
+    dof_links = sorted({LINKS_INDEX[s.link] for s in DOF_SLOTS})
+    slot_of_link = {link: j for j, link in enumerate(dof_links)}
+    plan.dof_bones = [st.pidx[link] for link in dof_links]
+    rows, keyed = [], []
+    plan.t_static, plan.t_anim, plan.p_keyed, plan.p_static, plan.p_anim = [], [], [], [], []
+    for s in DOF_SLOTS:
+        link = LINKS_INDEX[s.link]
+        bi = slot_of_link[link]
+        flat = 3 * st.pidx[link] + s.axis
+        tfc = found.get(("torque", s.k), -1)
+        pfc = found.get(("pin", s.k), -1)
+        rfc = found.get(("rot", s.k), -1) if pin_keyed else -1
+        rows.append((s.k, s.name, bi, s.torque_key, s.pin_key, tfc, pfc, rfc, flat))
+        if tfc >= 0:
+            plan.t_anim.append((s.k, tfc, bi, s.torque_key))
+        else:
+            plan.t_static.append((s.k, bi, s.torque_key))
+        if rfc >= 0:
+            keyed.append(s.name)
+            plan.p_keyed.append((s.k, rfc, flat))
+        elif pfc >= 0:
+            plan.p_anim.append((s.k, pfc, bi, s.pin_key, flat))
+        else:
+            plan.p_static.append((s.k, bi, s.pin_key, flat))
+    plan.rows = rows
+    plan.kflat = [(r[0], r[1], r[8]) for r in rows]
+    plan.fc_check = check
+    plan.keyed = frozenset(keyed)
+    st.plan_key, st.plan = key, plan
+    return plan
+
+
+def _number(value, where):
+    if isinstance(value, bool):
+        return float(value)
+    if not isinstance(value, (int, float)):
+        raise HandRigError(f"expected a number; got {value!r}", where=where)
+    value = float(value)
+    if not math.isfinite(value):
+        raise HandRigError(f"expected a finite number; got {value!r}", where=where)
+    return value
+
+
+class Inputs:
+    """Inputs of one solve, read from a rig.
+
+    Attributes
+    ----------
+    torques : list of float
+        The 25 direct torques, SPEC DOF order.
+    pins : dict
+        DOF name -> given angle in degrees.
+    keyed : frozenset of str
+        DOFs pinned because their rotation channel is animated.
+    strength : float
+    use_limits : bool
+    rot : array.array
+        ``'f'`` (float32), ``3 * n_bones``: every pose bone's ``rotation_euler`` as read.
+    """
+
+    __slots__ = ("torques", "pins", "keyed", "strength", "use_limits", "rot")
+
+
+def _gather(ob, st, skeleton, frame):
+    arm = ob.data
+    bones, _ = _bone_index(ob, st, skeleton)
+    fcurves = anim.fcurves_of(ob)
+    pin_keyed = props.setting(arm, props.KEY_PIN_KEYED)
+    plan = _plan(ob, st, skeleton, fcurves, pin_keyed)
+    for i, path, index in plan.fc_check:
+        fc = fcurves[i]
+        if fc.data_path != path or fc.array_index != index:  # channels were reordered
+            st.plan_key = None
+            plan = _plan(ob, st, skeleton, fcurves, pin_keyed)
+            break
+    rot = array("f", bytes(12 * len(bones)))
+    bones.foreach_get("rotation_euler", rot)
+    dbs = [bones[i] for i in plan.dof_bones]
+    torques = [0.0] * _N
+    pin_k, pin_v = [], []
+    try:
+        # Fast path; anything unusual (missing or non-numeric property) is re-read
+        # below by _slow_inputs, which names the offending property.
+        for k, bi, key in plan.t_static:
+            torques[k] = dbs[bi][key]
+        if frame is None:
+            for k, _fc, bi, key in plan.t_anim:
+                torques[k] = dbs[bi][key]
+            for k, _fc, flat in plan.p_keyed:
+                pin_k.append(k)
+                pin_v.append(rot[flat])
+            p_rows = plan.p_static + [(k, bi, key, flat) for k, _, bi, key, flat in plan.p_anim]
+        else:
+            for k, fc, _bi, _key in plan.t_anim:
+                torques[k] = fcurves[fc].evaluate(frame)
+            for k, fc, _flat in plan.p_keyed:
+                pin_k.append(k)
+                pin_v.append(fcurves[fc].evaluate(frame))
+            for k, fc, _bi, _key, flat in plan.p_anim:
+                if fcurves[fc].evaluate(frame) >= 0.5:
+                    pin_k.append(k)
+                    pin_v.append(rot[flat])
+            p_rows = plan.p_static
+        for k, bi, key, flat in p_rows:
+            p = dbs[bi][key]
+            if p is True or (p is not False and _pin_flag(p, dbs[bi].name, key)):
+                pin_k.append(k)
+                pin_v.append(rot[flat])
+        total = sum(torques)  # TypeError for text; inf/nan if any is not finite
+        if not math.isfinite(total):
+            raise ValueError
+    except (KeyError, TypeError, ValueError):
+        torques, pin_k, pin_v = _slow_inputs(plan, dbs, fcurves, rot, frame)
+    signs = st.signs
+    pins = {DOF_NAMES[k]: math.degrees(v) * signs[k] for k, v in zip(pin_k, pin_v)}
+    inp = Inputs()
+    inp.torques, inp.pins, inp.keyed, inp.rot = torques, pins, plan.keyed, rot
+    strength = arm.get(props.KEY_STRENGTH, 1.0)
+    if type(strength) is not float:
+        strength = _number(strength, f"{arm.name}[{props.KEY_STRENGTH!r}]")
+    if not (strength >= 0 and math.isfinite(strength)):
+        raise HandRigError(f"must be >= 0; got {strength:g}",
+                           where=f"{arm.name}[{props.KEY_STRENGTH!r}]")
+    inp.strength = strength
+    inp.use_limits = props.setting(arm, props.KEY_USE_LIMITS)
+    return inp
+
+
+def _pin_flag(value, bone, key):
+    return _number(value, f"{bone}[{key!r}]") >= 0.5
+
+
+def _slow_inputs(plan, dbs, fcurves, rot, frame):
+    """Read every input one by one with full checks (errors name the property)."""
+    torques = [0.0] * _N
+    pin_k, pin_v = [], []
+    animated = frame is not None
+    for k, _name, bi, tkey, pkey, tfc, pfc, rfc, flat in plan.rows:
+        pb = dbs[bi]
+        t = fcurves[tfc].evaluate(frame) if (animated and tfc >= 0) else pb.get(tkey, 0.0)
+        torques[k] = _number(t, f"{pb.name}[{tkey!r}]")
+        if rfc >= 0:
+            pin_k.append(k)
+            pin_v.append(fcurves[rfc].evaluate(frame) if animated else rot[flat])
+            continue
+        p = fcurves[pfc].evaluate(frame) if (animated and pfc >= 0) else pb.get(pkey, False)
+        if _pin_flag(p, pb.name, pkey):
+            pin_k.append(k)
+            pin_v.append(rot[flat])
+    return torques, pin_k, pin_v
+
+
+def read_inputs(ob, frame=None):
+    """Torques, pins and settings of a rig, at ``frame`` or as currently set.
+
+    Parameters
+    ----------
+    ob : bpy.types.Object
+        A hand_rig armature.
+    frame : float, optional
+        Evaluate animated inputs at this frame (F-curves); ``None`` reads the current
+        values of the original data.
+
+    Returns
+    -------
+    Inputs
+    """
+    skeleton, _ = rig_data(ob)
+    return _gather(ob, state(ob), skeleton, frame)
+
+
+LINKS_INDEX = {link.name: i for i, link in enumerate(LINKS)}
+
+
+def _check_object(ob):
+    if ob.mode == "EDIT":
+        raise HandRigError("in Edit Mode: live solve paused until you leave it", where=ob.name)
+
+
+def _scale_warnings(ob):
+    sc = ob.scale
+    x, y, z = sc
+    if x == 0.0 or y == 0.0 or z == 0.0:
+        return (f"{ob.name}: object scale {tuple(round(v, 6) for v in sc)} has a zero "
+                "component: the hand is flattened (the solve is unaffected)",)
+    if x * y * z < 0:
+        return (f"{ob.name}: negative object scale mirrors the hand: a "
+                f"{'right' if '.R' in ob.pose.bones[0].name else 'left'} hand looks like the "
+                "other side (build the other side with side='L'/'R' instead)",)
+    return ()
+
+
+def solve_rig(ob, frame=None, write=True):
+    """Solve one rig's equilibrium and write its free DOFs (only when they change).
+
+    Parameters
+    ----------
+    ob : bpy.types.Object
+        A hand_rig armature.
+    frame : float, optional
+        Evaluate animated inputs at this frame; ``None`` uses current values.
+    write : bool
+        Write the free DOFs' rotations to the pose bones.
+
+    Returns
+    -------
+    PostureResult
+
+    Raises
+    ------
+    HandRigError
+        Bad rig data or inputs (named).
+    """
+    skeleton, model = rig_data(ob)
+    st = state(ob)
+    _check_object(ob)
+    inp = _gather(ob, st, skeleton, frame)
+    res = model.solve(torques=inp.torques, pins=inp.pins or None,
+                      use_limits=inp.use_limits, strength=inp.strength)
+    if write:
+        _write(ob, st, inp, res.angles)
+    st.result = res
+    warn = _scale_warnings(ob)
+    st.warnings = tuple(res.warnings) + warn if (res.warnings or warn) else ()
+    return res
+
+
+def _write(ob, st, inp, angles_deg):
+    """Write the free DOFs' Euler angles in one call, only if one of them changes."""
+    pins, signs = inp.pins, st.signs
+    angles = angles_deg.tolist()
+    new = array("f", inp.rot)
+    for k, name, flat in st.plan.kflat:
+        if name not in pins:
+            new[flat] = math.radians(angles[k] * signs[k])  # rounded to float32 here
+    if new == inp.rot:
+        return
+    ob.pose.bones.foreach_set("rotation_euler", new)
+    ob.update_tag(refresh={"TIME"})  # foreach_set does not tag (SPEC §7); cheapest tag
+
+
+def angles_of(ob):
+    """Current anatomical angles of a rig's 25 DOFs, read from its pose bones.
+
+    Parameters
+    ----------
+    ob : bpy.types.Object
+        A hand_rig armature.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(25,)``, degrees.
+    """
+    skeleton, _ = rig_data(ob)
+    st = state(ob)
+    bones, pidx = _bone_index(ob, st, skeleton)
+    rot = np.empty(3 * len(bones), dtype=np.float32)
+    bones.foreach_get("rotation_euler", rot)
+    flat = [3 * pidx[LINKS_INDEX[s.link]] + s.axis for s in DOF_SLOTS]
+    return np.degrees(rot[flat].astype(np.float64)) * np.array(st.signs)
+
+
+def _flag(ob, message):
+    st = state(ob)
+    if st.error != message:
+        st.error = message
+        if message:
+            log.warning("hand_rig live solve: %s", message)
+    try:
+        if ob.get(props.KEY_ERROR, "") != message:
+            ob[props.KEY_ERROR] = message
+    except (AttributeError, TypeError, RuntimeError):
+        pass  # linked / read-only data: the message stays in the log and the state
+
+
+_HANDS = {}
+
+
+def forget_scene_cache():
+    """Forget which objects of each scene are hands (call after adding or removing one)."""
+    _HANDS.clear()
+
+
+def hand_objects(scene):
+    """The hand_rig armature objects of ``scene``.
+
+    The scan of ``scene.objects`` is cached (a scene may hold thousands of objects and
+    this runs every frame); the cache is dropped on every interactive depsgraph update,
+    undo, load, and when the number of objects or armatures changes.
+
+    Parameters
+    ----------
+    scene : bpy.types.Scene
+
+    Returns
+    -------
+    list of bpy.types.Object
+        Fetched for this call only.
+    """
+    objects = scene.objects
+    key = (len(objects), len(bpy.data.armatures))
+    hit = _HANDS.get(scene.name_full)
+    if hit is not None and hit[0] == key:
+        out = [objects.get(name) for name in hit[1]]
+        if None not in out and all(props.is_hand(ob) for ob in out):
+            return out
+    out = [ob for ob in objects if ob.type == "ARMATURE" and ob.data is not None
+           and props.KEY_SKELETON in ob.data]
+    if len(_HANDS) > 64:
+        _HANDS.clear()
+    _HANDS[scene.name_full] = (key, [ob.name for ob in out])
+    return out
+
+
+def solve_all(scene, frame=None):
+    """Solve every live hand of ``scene``; failures are contained per rig.
+
+    Parameters
+    ----------
+    scene : bpy.types.Scene
+    frame : float, optional
+        As for :func:`solve_rig`.
+
+    Returns
+    -------
+    int
+        Number of rigs solved.
+    """
+    n = 0
+    if _SUSPENDED[0]:
+        return n
+    for ob in hand_objects(scene):
+        if not props.setting(ob.data, props.KEY_LIVE):
+            continue
+        try:
+            solve_rig(ob, frame)
+        except HandRigError as exc:
+            _flag(ob, str(exc))
+            continue
+        except Exception as exc:  # contain anything else: Blender must keep running
+            log.exception("hand_rig live solve failed for %r", ob.name)
+            _flag(ob, f"{ob.name}: internal error: {type(exc).__name__}: {exc}")
+            continue
+        _flag(ob, "")
+        n += 1
+    return n
+
+
+def _scene_of(args):
+    scene = args[0] if args and isinstance(args[0], bpy.types.Scene) else None
+    return scene or bpy.context.scene
+
+
+def _contained(func):
+    """A handler that never raises into Blender (failures are logged)."""
+    import functools
+
+    @functools.wraps(func)
+    def wrapper(*args):
+        try:
+            func(*args)
+        except Exception:
+            log.exception("hand_rig handler %s failed", func.__name__)
+
+    return wrapper
+
+
+@persistent
+@_contained
+def on_frame_change_pre(*args):
+    """Solve at the new frame before it is evaluated (handler)."""
+    scene = _scene_of(args)
+    if scene is None:
+        return
+    solve_all(scene, scene.frame_current + scene.frame_subframe)
+
+
+@persistent
+@_contained
+def on_depsgraph_update_post(*args):
+    """Re-solve after an interactive edit (handler)."""
+    if _RENDERING[0]:
+        return
+    depsgraph = args[1] if len(args) > 1 else None
+    if depsgraph is not None and depsgraph.mode == "RENDER":
+        return
+    scene = _scene_of(args)
+    if scene is None:
+        return
+    if depsgraph is not None:
+        relevant = False
+        for u in depsgraph.updates:
+            idt = u.id
+            if isinstance(idt, (bpy.types.Object, bpy.types.Armature, bpy.types.Action,
+                                bpy.types.Scene)):
+                relevant = True
+                break
+        if not relevant:
+            return
+    forget_scene_cache()
+    solve_all(scene)
+
+
+@persistent
+@_contained
+def on_restore(*args):
+    """Re-solve from restored data after undo, redo, load or a render (handler)."""
+    _RENDERING[0] = False
+    forget_scene_cache()
+    scene = bpy.context.scene
+    if scene is not None:
+        solve_all(scene)
+
+
+@persistent
+def on_render_init(*args):
+    """Pause interactive solves while a render runs (handler)."""
+    _RENDERING[0] = True
+
+
+@persistent
+def on_load_pre(*args):
+    """Forget per-object state of the previous file (handler)."""
+    _STATE.clear()
+    forget_scene_cache()
+
+
+_HANDLERS = (
+    ("frame_change_pre", on_frame_change_pre),
+    ("depsgraph_update_post", on_depsgraph_update_post),
+    ("undo_post", on_restore),
+    ("redo_post", on_restore),
+    ("load_post", on_restore),
+    ("load_pre", on_load_pre),
+    ("render_init", on_render_init),
+    ("render_complete", on_restore),
+    ("render_cancel", on_restore),
+)
+
+
+def _remove_ours(lst, func):
+    # Identity after a reload of the module differs: match by qualified name.
+    for h in list(lst):
+        if getattr(h, "__qualname__", None) == func.__qualname__ and \
+                getattr(h, "__module__", "").endswith("hand_rig.blender.live"):
+            lst.remove(h)
+
+
+def register_extra():
+    """Install the handlers (once, even if registered twice)."""
+    for name, func in _HANDLERS:
+        lst = getattr(bpy.app.handlers, name)
+        _remove_ours(lst, func)
+        lst.append(func)
+    if not _ATEXIT[0]:
+        # bpy 4.2 as a Python module crashes at interpreter exit while Python handlers
+        # or classes are registered; atexit runs this before bpy's exit hook (LIFO).
+        import atexit
+
+        atexit.register(_remove_at_exit)
+        _ATEXIT[0] = True
+    _ATEXIT[1] = True
+
+
+#: [atexit hook installed, layer registered]
+_ATEXIT = [False, False]
+
+
+def _remove_at_exit():
+    # bpy 4.2 as a module segfaults at exit while Python classes, menu entries or
+    # handlers are registered: if the layer is still registered, take it all down.
+    if not _ATEXIT[1]:
+        return
+    try:
+        # Enabled as an add-on / extension, Blender's own exit disables it: leave it be.
+        root = __name__.rsplit(".blender.", 1)[0]
+        if bpy.context.preferences.addons.get(root) is not None:
+            return
+    except Exception:
+        pass
+    try:
+        from .. import blender as layer
+
+        for mod in reversed(layer._modules()):
+            try:
+                if hasattr(mod, "unregister_extra"):
+                    mod.unregister_extra()
+            except Exception:
+                pass
+            for cls in reversed(getattr(mod, "CLASSES", ())):
+                try:
+                    bpy.utils.unregister_class(cls)
+                except Exception:
+                    pass
+    except Exception:  # interpreter shutting down: best effort
+        pass
+
+
+def unregister_extra():
+    """Remove the handlers."""
+    for name, func in _HANDLERS:
+        _remove_ours(getattr(bpy.app.handlers, name), func)
+    _STATE.clear()
+    _ATEXIT[1] = False

@@ -1,0 +1,193 @@
+"""Operators of the hand rig: thin shells over :mod:`hand_rig.api`.
+
+Each turns its properties into keyword arguments of an API function and turns a
+:class:`~hand_rig.core.errors.HandRigError` into ``report({'ERROR'})`` +
+``{'CANCELLED'}``. All support undo.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from ..core.errors import HandRigError
+from . import props
+from .presets import PRESETS
+
+
+def _hand_poll(cls, context):
+    ob = context.object
+    if not props.is_hand(ob):
+        cls.poll_message_set("Select a hand_rig armature")
+        return False
+    if ob.mode == "EDIT":
+        cls.poll_message_set("Leave Edit Mode first")
+        return False
+    return True
+
+
+def _run(op, func, *args, **kwargs):
+    try:
+        out = func(*args, **kwargs)
+    except HandRigError as exc:
+        op.report({"ERROR"}, str(exc))
+        return None, {"CANCELLED"}
+    return out, {"FINISHED"}
+
+
+class HANDRIG_OT_add_hand(bpy.types.Operator):
+    """Add a hand armature (Yasumuro et al. 1999 skeleton) with its posture model"""
+
+    bl_idname = "hand_rig.add_hand"
+    bl_label = "Hand Rig"
+    bl_options = {"REGISTER", "UNDO"}
+
+    side: EnumProperty(name="Side", description="Which hand",
+                       items=(("R", "Right", "Right hand"), ("L", "Left", "Left hand")),
+                       default="R")
+    hand_length: FloatProperty(name="Hand Length", description="Wrist crease to middle "
+                               "fingertip", default=0.19, min=0.03, max=0.5, unit="LENGTH")
+    hand_breadth: FloatProperty(name="Hand Breadth", description="Breadth across the "
+                                "metacarpal heads", default=0.085, min=0.03, max=0.5,
+                                unit="LENGTH")
+    model_path: StringProperty(name="Model File", description="Posture model JSON (empty: "
+                               "the default model)", subtype="FILE_PATH", default="")
+    skeleton_path: StringProperty(name="Skeleton File", description="Skeleton placement "
+                                  "JSON (empty: default proportions)", subtype="FILE_PATH",
+                                  default="")
+
+    @classmethod
+    def poll(cls, context):
+        """Needs a scene and Object Mode."""
+        return context.scene is not None and context.mode in ("OBJECT", "POSE")
+
+    def execute(self, context):
+        """Build the hand at the 3D cursor."""
+        from .. import api
+
+        ob, status = _run(
+            self, api.add_hand, self.side, self.hand_length, self.hand_breadth,
+            model=bpy.path.abspath(self.model_path) if self.model_path else None,
+            skeleton=bpy.path.abspath(self.skeleton_path) if self.skeleton_path else None,
+            location=tuple(context.scene.cursor.location), context=context)
+        return status
+
+
+class HANDRIG_OT_apply_preset(bpy.types.Operator):
+    """Set the torques of a posture preset and release the pins of the active hand"""
+
+    bl_idname = "hand_rig.apply_preset"
+    bl_label = "Apply Hand Preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    preset: EnumProperty(name="Preset", description="Posture preset",
+                         items=[(k, k.title(), d) for k, (d, _) in PRESETS.items()])
+
+    @classmethod
+    def poll(cls, context):
+        """Needs an active hand_rig armature outside Edit Mode."""
+        return _hand_poll(cls, context)
+
+    def execute(self, context):
+        """Apply the preset."""
+        from .. import api
+
+        return _run(self, api.apply_preset, context.object, self.preset)[1]
+
+
+class HANDRIG_OT_solve_now(bpy.types.Operator):
+    """Solve the active hand's equilibrium now (also when its live solve is off)"""
+
+    bl_idname = "hand_rig.solve_now"
+    bl_label = "Solve Now"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        """Needs an active hand_rig armature outside Edit Mode."""
+        return _hand_poll(cls, context)
+
+    def execute(self, context):
+        """Solve and report the unnaturalness J."""
+        from .. import api
+
+        res, status = _run(self, api.solve_now, context.object)
+        if res is not None:
+            for w in res.warnings:
+                self.report({"WARNING"}, w)
+            self.report({"INFO"}, f"J = {res.energy:.4g}")
+        return status
+
+
+class HANDRIG_OT_reset(bpy.types.Operator):
+    """Zero every torque and release every pin of the active hand"""
+
+    bl_idname = "hand_rig.reset"
+    bl_label = "Reset Torques and Pins"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        """Needs an active hand_rig armature outside Edit Mode."""
+        return _hand_poll(cls, context)
+
+    def execute(self, context):
+        """Apply the relaxed preset."""
+        from .. import api
+
+        return _run(self, api.apply_preset, context.object, "relaxed")[1]
+
+
+class HANDRIG_OT_bake(bpy.types.Operator):
+    """Key every joint of the active hand over a frame range from the live solve"""
+
+    bl_idname = "hand_rig.bake"
+    bl_label = "Bake Hand"
+    bl_options = {"REGISTER", "UNDO"}
+
+    frame_start: IntProperty(name="Start", description="First frame (inclusive)", default=1)
+    frame_end: IntProperty(name="End", description="Last frame (inclusive)", default=250)
+    step: IntProperty(name="Step", description="Frame step", default=1, min=1, max=100)
+    use_live_off: BoolProperty(name="Switch Live Solve Off", description="Turn the live "
+                               "solve off afterwards (the baked keys then drive the hand)",
+                               default=True)
+
+    @classmethod
+    def poll(cls, context):
+        """Needs an active hand_rig armature outside Edit Mode."""
+        return _hand_poll(cls, context)
+
+    def invoke(self, context, event):
+        """Default to the scene's frame range."""
+        self.frame_start = context.scene.frame_start
+        self.frame_end = context.scene.frame_end
+        return context.window_manager.invoke_props_dialog(self)
+
+    def execute(self, context):
+        """Bake."""
+        from .. import api
+
+        def report(msg):
+            self.report({"INFO"}, msg)
+
+        return _run(self, api.bake, context.object, self.frame_start, self.frame_end,
+                    step=self.step, live_off=self.use_live_off, report=report)[1]
+
+
+def menu_add(self, context):
+    """Entry in Add > Armature."""
+    self.layout.operator(HANDRIG_OT_add_hand.bl_idname, text="Hand Rig", icon="VIEW_PAN")
+
+
+CLASSES = (HANDRIG_OT_add_hand, HANDRIG_OT_apply_preset, HANDRIG_OT_solve_now,
+           HANDRIG_OT_reset, HANDRIG_OT_bake)
+
+
+def register_extra():
+    """Add the Add > Armature menu entry."""
+    bpy.types.VIEW3D_MT_armature_add.append(menu_add)
+
+
+def unregister_extra():
+    """Remove the menu entry."""
+    bpy.types.VIEW3D_MT_armature_add.remove(menu_add)
