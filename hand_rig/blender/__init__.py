@@ -8,7 +8,8 @@ hooks for handlers and menus.
 import importlib
 
 #: Modules of the Blender layer, in registration order.
-_MODULES = ()
+_MODULES = ("props", "anim", "armature", "live", "ops", "ui", "fit_ops", "cli_command",
+            "skin_ops")
 
 
 def _modules():

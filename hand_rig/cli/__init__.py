@@ -19,6 +19,11 @@ COMMANDS = {
     "demo": "demo",
     "solve": "solve",
     "model": "model",
+    "skin": "skin",
+    "generate-scans": "scans",
+    "fit": "fit",
+    "evaluate": "evaluate",
+    "render": "render", "dataset": "dataset",
 }
 
 

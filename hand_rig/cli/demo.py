@@ -1,40 +1,26 @@
-"""``python -m hand_rig demo``: the paper's experiment on the built-in model.
+"""``python -m hand_rig demo``: the paper's experiment, solved and rendered headless.
 
-Only the thumb and the middle finger are given (Fig. 16); the equilibrium sets the
-other fingers. Prints the solved postures, and writes them as JSON to ``--out``.
+Only the thumb and the middle finger are keyed (Fig. 16); the equilibrium sets every
+other finger. The command prints the solved sequence, writes it to
+``OUT/demo_postures.json`` and renders it with the bpy module: ``OUT/frames/``,
+``OUT/contact_sheet.png`` and ``OUT/demo.mp4``.
 """
 
 from __future__ import annotations
 
+import sys
+import time
 from pathlib import Path
 
-import numpy as np
-
-from ..core import DOF_NAMES, PostureModel, Skeleton, keypoints
+from ..core import DOF_NAMES, KEYPOINT_NAMES, PostureModel
+from ..core.dataset.sequence import parse_sequence
+from ..core.errors import HandRigError
+from ..core.fk import keypoints
 from ..core.jsonio import write_json
 
-HELP = "Run the paper's experiment: key thumb and middle finger, solve the rest, print it."
+HELP = "Run the paper's experiment: key thumb and middle finger, solve the rest, render it."
 
-#: Keyed DOFs of the paper's Fig. 16: thumb and middle finger, closing over the sequence.
-KEYED = ("thumb.tm.flex", "thumb.tm.abd", "thumb.mcp.flex", "thumb.ip.flex",
-         "middle.mcp.flex", "middle.pip.flex", "middle.dip.flex")
-_CLOSED = np.array([35.0, 45.0, 30.0, 40.0, 80.0, 95.0, 60.0])
-
-
-def sequence(frames=5):
-    """Pins of the demo sequence: thumb and middle finger from rest to closed.
-
-    Parameters
-    ----------
-    frames : int
-        Number of frames (>= 2).
-
-    Returns
-    -------
-    list of dict
-        Per frame, DOF -> pinned angle in degrees.
-    """
-    return [dict(zip(KEYED, (_CLOSED * t).tolist())) for t in np.linspace(0.0, 1.0, frames)]
+_DIGITS = ("thumb", "index", "middle", "ring", "little")
 
 
 def add_arguments(parser):
@@ -44,9 +30,25 @@ def add_arguments(parser):
     ----------
     parser : argparse.ArgumentParser
     """
-    parser.add_argument("--out", default=None, metavar="DIR",
-                        help="also write the solved sequence to DIR/demo_postures.json")
-    parser.add_argument("--frames", type=int, default=5, help="frames in the sequence")
+    parser.add_argument("--out", default="out", metavar="DIR",
+                        help="output directory (default: out)")
+    parser.add_argument("--frames", type=int, default=24,
+                        help="frames in the sequence (>= 3, default 24)")
+    parser.add_argument("--resolution", type=int, default=320, help="image size in pixels")
+    parser.add_argument("--engine", default="WORKBENCH",
+                        help="WORKBENCH (default), CYCLES or EEVEE")
+    parser.add_argument("--no-video", action="store_true", help="skip the FFmpeg video")
+    parser.add_argument("--no-render", action="store_true",
+                        help="only solve and print (no Blender needed)")
+
+
+def _summary(angles):
+    cols = []
+    for d in _DIGITS:
+        joints = ("tm", "mcp", "ip") if d == "thumb" else ("mcp", "pip", "dip")
+        cols.append("/".join(f"{angles[DOF_NAMES.index(f'{d}.{j}.flex')]:.0f}"
+                             for j in joints))
+    return "  ".join(f"{c:>9s}" for c in cols)
 
 
 def run(args):
@@ -60,30 +62,50 @@ def run(args):
     -------
     int
     """
-    from ..core.errors import HandRigError
+    from ..render.demo import fig16_document
 
-    if args.frames < 2:
-        raise HandRigError(f"must be >= 2; got {args.frames}", where="--frames")
+    doc = fig16_document(args.frames, args.resolution, args.engine)
+    seq = parse_sequence(doc)
     model = PostureModel.default()
-    skel = Skeleton.default()
+    poses, warnings = seq.solve(model)
+    skeleton = seq.skeleton()
+    print("Paper Fig. 16: keyed " + ", ".join(sorted(seq.pins)) + "; the rest follows.")
+    print("frame  " + "  ".join(f"{d:>9s}" for d in _DIGITS) + "   (flexion, deg)")
     rows = []
-    print("frame  " + "  ".join(f"{d:>7s}" for d in ("thumb", "index", "middle", "ring",
-                                                      "little")) + "   J (MCP/PIP/DIP flexion)")
-    for f, pins in enumerate(sequence(args.frames)):
-        res = model.solve(pins=pins)
-        a = res.angles_deg
-        cols = []
-        for d in ("thumb", "index", "middle", "ring", "little"):
-            j = ("tm", "mcp", "ip") if d == "thumb" else ("mcp", "pip", "dip")
-            cols.append("/".join(f"{a[f'{d}.{x}.flex']:.0f}" for x in j))
-        print(f"{f:5d}  " + "  ".join(f"{c:>7s}" for c in cols) + f"   {res.energy:.1f}")
-        kp = keypoints(skel, res.angles)
-        rows.append({"frame": f, "pinned": sorted(pins), "angles_deg": a,
-                     "energy": res.energy, "keypoints_m": kp.round(6).tolist()})
-    print("Pinned (keyed): " + ", ".join(KEYED) + "; every other DOF follows the equilibrium.")
-    if args.out:
-        out = Path(args.out)
+    for f, pose in zip(seq.frames, poses):
+        angles = pose[6:]
+        print(f"{int(f):5d}  {_summary(angles)}")
+        rows.append({"frame": int(f), "angles_deg": dict(zip(DOF_NAMES, angles.tolist())),
+                     "energy": float(model.energy(angles)),
+                     "keypoints_m": keypoints(skeleton, pose).round(6).tolist()})
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    out = Path(args.out)
+    try:
         out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "demo_postures.json", {"dof_names": list(DOF_NAMES), "frames": rows})
-        print(f"Wrote {out / 'demo_postures.json'}")
+    except OSError as exc:
+        raise HandRigError(f"cannot create output directory: {exc.strerror}",
+                           where=str(out)) from None
+    write_json(out / "demo_postures.json", {"dof_names": list(DOF_NAMES),
+                                            "keypoint_names": list(KEYPOINT_NAMES),
+                                            "pinned": sorted(seq.pins), "frames": rows})
+    print(f"wrote {out / 'demo_postures.json'}")
+    if args.no_render:
+        return 0
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        raise HandRigError("rendering needs the bpy module (Blender as a Python module); "
+                           "run it in .venv/blender-5.3 or pass --no-render",
+                           where="demo") from None
+    from ..render.demo import run_demo
+
+    t0 = time.perf_counter()
+    res = run_demo(out, frames=args.frames, resolution=args.resolution, engine=args.engine,
+                   video=not args.no_video, progress_stream=sys.stderr)
+    print(f"rendered {len(res['frames'])} frames to {out / 'frames'}")
+    print(f"contact sheet: {res['contact_sheet']}")
+    if res.get("video"):
+        print(f"video: {res['video']}")
+    print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0

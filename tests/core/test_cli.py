@@ -52,7 +52,7 @@ def test_solve_no_limits_and_model_file(tmp_path, capsys):
      "--pin: DOF 'index.mcp.flex' given twice"),
     (["solve", "--model", "/nonexistent/m.json"], "/nonexistent/m.json: cannot read file"),
     (["solve", "--strength", "-2"], "strength: must be a finite number >= 0"),
-    (["demo", "--frames", "1"], "--frames: must be >= 2; got 1"),
+    (["demo", "--frames", "1", "--no-render"], "frames: must be an integer >= 3; got 1"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(args, message, capsys):
     assert main(args) == 2
@@ -78,16 +78,22 @@ def test_model_default_and_validate(tmp_path, capsys):
                                   "'thumb.tm.flex' (also dofs[0])")
 
 
-def test_demo_runs_the_paper_experiment(tmp_path):
-    out = run("demo", "--out", str(tmp_path), "--frames", "3")
+def test_demo_solves_the_paper_experiment_without_blender(tmp_path):
+    out = run("demo", "--out", str(tmp_path), "--frames", "5", "--no-render")
     assert out.returncode == 0, out.stderr
     doc = json.loads((tmp_path / "demo_postures.json").read_text())
-    last = doc["frames"][-1]
-    assert last["angles_deg"]["middle.pip.flex"] == 95.0
-    # the unkeyed fingers followed the keyed middle finger
-    first = doc["frames"][0]
-    assert last["angles_deg"]["ring.mcp.flex"] > first["angles_deg"]["ring.mcp.flex"] + 15
-    assert len(last["keypoints_m"]) == 21
+    assert doc["pinned"] == sorted(["thumb.tm.flex", "thumb.tm.abd", "thumb.mcp.flex",
+                                    "thumb.ip.flex", "middle.mcp.flex", "middle.pip.flex",
+                                    "middle.dip.flex"])
+    first, mid = doc["frames"][0], doc["frames"][2]
+    assert mid["angles_deg"]["middle.pip.flex"] == pytest.approx(95.0)
+    # the unkeyed fingers followed the keyed middle finger, as the core solver says
+    assert mid["angles_deg"]["ring.mcp.flex"] > first["angles_deg"]["ring.mcp.flex"] + 15
+    pins = {k: mid["angles_deg"][k] for k in doc["pinned"]}
+    ref = PostureModel.default().solve(pins=pins).angles_deg
+    assert mid["angles_deg"] == pytest.approx(ref, abs=1e-9)
+    assert len(mid["keypoints_m"]) == 21
+    assert not list(tmp_path.glob("frames"))  # --no-render renders nothing
 
 
 @pytest.mark.parametrize("command", sorted(COMMANDS))

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import HandRigError
 from ..fk import joint_positions
-from ..skeleton import DOF_NAMES, POINT_NAMES, Skeleton
+from ..skeleton import DOF_NAMES, LINKS, POINT_NAMES, Skeleton
 from .surface import HandSurface
 
 log = logging.getLogger(__name__)
@@ -243,6 +243,28 @@ def marker_sites(surface, skeleton):
     return np.array(out)
 
 
+def bone_labels(skeleton, points):
+    """Link of the nearest bone (link segment) of every point: the paper's assignment rule.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    points : numpy.ndarray
+        ``(N, 3)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N,)`` link indices.
+    """
+    from .section import _nearest_link
+
+    idx = {n: i for i, n in enumerate(POINT_NAMES)}
+    heads = np.array([skeleton.points[idx[link.head]] for link in LINKS])
+    tails = np.array([skeleton.points[idx[link.tail]] for link in LINKS])
+    return _nearest_link(np.asarray(points, float), heads, tails)
+
+
 def generate_sample(spec=ScanSpec(), truth_spacing=0.8e-3, report=None):
     """Generate two range scans, markers, the placement and the ground truth.
 
@@ -250,8 +272,8 @@ def generate_sample(spec=ScanSpec(), truth_spacing=0.8e-3, report=None):
     ----------
     spec : ScanSpec
         What to generate.
-    truth_spacing : float
-        Spacing of the dense ground-truth surface samples, metres.
+    truth_spacing : float or None
+        Spacing of the dense ground-truth surface samples, metres; ``None``: no truth.
     report : callable, optional
         ``report(str)`` progress callback.
 
@@ -280,6 +302,7 @@ def generate_sample(spec=ScanSpec(), truth_spacing=0.8e-3, report=None):
         return rot, t
 
     rot_p = rot_z(rng.uniform(-8, 8))
+    # Dorsal frame -> palmar frame: p_p = R p_d + t with R = Rp Rd^T, t = t_p - R t_d.
     rot_p, t_p = placed(rot_p, (rng.uniform(-0.01, 0.01), -0.09 + rng.uniform(-0.01, 0.01)))
     rot_d = rot_z(180 + rng.uniform(-10, 10)) @ _flip_y()
     rot_d, t_d = placed(rot_d, (rng.uniform(-0.01, 0.01), 0.09 + rng.uniform(-0.01, 0.01)))
@@ -299,15 +322,88 @@ def generate_sample(spec=ScanSpec(), truth_spacing=0.8e-3, report=None):
     placement["joints"] = {n: (rot_p @ p + t_p).tolist() for n, p in zip(POINT_NAMES,
                                                                          skel.points)}
     placement["palm_normal"] = (rot_p @ skel.palm_normal).tolist()
-    say("sampling the ground-truth surface")
-    tp, tn = surf_p.dense_samples(truth_spacing)
-    # The replica lies on the platform: what touches it is not part of the skin.
-    truth = {"points": tp.astype(np.float32), "normals": tn.astype(np.float32),
-             "labels": surf_p.labels(tp).astype(np.int16)}
-    truth.update(surf_p.to_arrays())
-    # Dorsal frame -> palmar frame: p_p = R p_d + t with R = Rp Rd^T, t = t_p - R t_d.
     rel = np.eye(4)
     rel[:3, :3] = rot_p @ rot_d.T
     rel[:3, 3] = t_p - rel[:3, :3] @ t_d
-    return {"palmar": scans["palmar"], "dorsal": scans["dorsal"], "skeleton": placement,
-            "truth": truth, "dorsal_to_palmar": rel, "spec": spec}
+    out = {"palmar": scans["palmar"], "dorsal": scans["dorsal"], "skeleton": placement,
+           "truth": None, "dorsal_to_palmar": rel, "spec": spec}
+    if truth_spacing is None:
+        return out
+    say("sampling the ground-truth surface")
+    tp, tn = surf_p.dense_samples(truth_spacing)
+    # The replica lies on the platform: what touches it is not part of the skin.
+    # Labels: the paper's rule (nearest bone) is the reference; the flesh attribution
+    # (which blended primitive is closest) is kept for information.
+    placed_skel = Skeleton.from_placement(placement)
+    truth = {"points": tp.astype(np.float32), "normals": tn.astype(np.float32),
+             "labels": bone_labels(placed_skel, tp).astype(np.int16),
+             "labels_flesh": surf_p.labels(tp).astype(np.int16)}
+    truth.update(surf_p.to_arrays())
+    out["truth"] = truth
+    return out
+
+
+#: File names of a sample folder.
+SAMPLE_FILES = {"palmar": "palmar.npz", "dorsal": "dorsal.npz", "skeleton": "skeleton.json",
+                "truth": "truth.npz", "meta": "sample.json"}
+
+
+def write_sample(out_dir, spec=ScanSpec(), truth_spacing=0.8e-3, report=None):
+    """Generate a sample and write it to a folder (every file atomically).
+
+    Files: ``palmar.npz``, ``dorsal.npz`` (SPEC §4 scans), ``skeleton.json`` (placement
+    in the palmar frame), ``truth.npz`` (dense ground-truth samples with normals and
+    labels, plus the surface parameters) and ``sample.json`` (the spec and the true
+    dorsal-to-palmar motion).
+
+    Parameters
+    ----------
+    out_dir : str or os.PathLike
+        Folder (created if missing).
+    spec : ScanSpec
+        What to generate.
+    truth_spacing : float
+        Ground-truth sample spacing, metres.
+    report : callable, optional
+        Progress callback.
+
+    Returns
+    -------
+    dict
+        File name -> path written.
+    """
+    from pathlib import Path
+
+    from ..jsonio import write_json
+    from .io import save_npz, save_scan_npz
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    s = generate_sample(spec, truth_spacing=truth_spacing, report=report)
+    paths = {k: out / v for k, v in SAMPLE_FILES.items()}
+    for view in ("palmar", "dorsal"):
+        save_scan_npz(paths[view], s[view]["points"], s[view]["markers"], view)
+    write_json(paths["skeleton"], s["skeleton"])
+    save_npz(paths["truth"], s["truth"])
+    write_json(paths["meta"], {"format": "hand_rig.scan_sample", "version": 1,
+                               "spec": spec.to_dict(),
+                               "dorsal_to_palmar": s["dorsal_to_palmar"].tolist(),
+                               "files": {k: v for k, v in SAMPLE_FILES.items()}})
+    return {k: str(v) for k, v in paths.items()}
+
+
+def load_truth(path):
+    """Read a ``truth.npz`` written by :func:`write_sample`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    dict
+        Arrays by name.
+    """
+    from .io import read_npz_arrays
+
+    return read_npz_arrays(path, required=("points", "normals", "labels"))

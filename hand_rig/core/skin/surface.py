@@ -99,14 +99,11 @@ class HandSurface:
             seg = link.name.partition(".")[2]
             children = [c for c in LINKS if c.parent == i]
             if link.name == "carpus":
-                # The carpus is a broad flat capsule across the wrist.
-                side = np.cross(t - h, n)
-                side = side / np.linalg.norm(side)
-                half = 0.28 * skeleton.hand_breadth
-                heads.append(h + side * half)
-                tails.append(h - side * half)
-                rh.append(0.33 * skeleton.hand_breadth * width)
-                rt.append(0.33 * skeleton.hand_breadth * width)
+                # The carpus: a broad, flat capsule from the wrist to the CMC line.
+                heads.append(h)
+                tails.append(t)
+                rh.append(0.30 * skeleton.hand_breadth * width)
+                rt.append(0.32 * skeleton.hand_breadth * width)
                 flat.append(palm_flat * thickness)
                 group.append(0)
                 label.append(i)
@@ -141,8 +138,8 @@ class HandSurface:
         stub = stub_mm * 1e-3
         heads.append(wrist - distal * (stub + 0.02))
         tails.append(wrist + distal * 0.01)
-        rh.append(0.30 * skeleton.hand_breadth * width)
-        rt.append(0.31 * skeleton.hand_breadth * width)
+        rh.append(0.29 * skeleton.hand_breadth * width)
+        rt.append(0.30 * skeleton.hand_breadth * width)
         flat.append(0.62 * thickness)
         group.append(0)
         label.append(CARPUS)
@@ -283,14 +280,18 @@ class HandSurface:
         numpy.ndarray
         """
         p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
-        g = np.empty_like(p)
-        for k in range(3):
-            e = np.zeros(3)
-            e[k] = eps
-            g[:, k] = (self.sdf(p + e) - self.sdf(p - e)) / (2 * eps)
-        return g
+        return self._value_grad(p, eps)[1]
 
-    def project(self, p, iters=6):
+    def _value_grad(self, p, eps=1e-5):
+        """Value and forward-difference gradient: four evaluations in one batch."""
+        n = len(p)
+        stack = np.concatenate([p, p + [eps, 0, 0], p + [0, eps, 0], p + [0, 0, eps]])
+        f = self.sdf(stack)
+        f0 = f[:n]
+        g = np.stack([(f[(k + 1) * n:(k + 2) * n] - f0) / eps for k in range(3)], axis=1)
+        return f0, g
+
+    def project(self, p, iters=4):
         """Move points onto the zero level set (Newton steps along the gradient).
 
         Parameters
@@ -307,8 +308,7 @@ class HandSurface:
         """
         q = np.asarray(p, dtype=np.float64).reshape(-1, 3).copy()
         for _ in range(iters):
-            f = self.sdf(q)
-            g = self.gradient(q)
+            f, g = self._value_grad(q)
             gg = np.maximum(np.einsum("ij,ij->i", g, g), 1e-12)
             q -= (f / gg)[:, None] * g
         return q
@@ -378,7 +378,7 @@ class HandSurface:
         del axes
         f = self.sdf(fine)
         cand = fine[np.abs(f) < 0.5 * spacing * np.sqrt(3)]
-        pts = self.project(cand, iters=4)
+        pts = self.project(cand, iters=3)
         ok = np.abs(self.sdf(pts)) < 1e-6
         pts = pts[ok]
         g = self.gradient(pts)

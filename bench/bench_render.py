@@ -1,0 +1,141 @@
+"""Rendering pipeline (issue 6): hand_rig's own work per sample, throughput against a bare
+Blender render loop of the same posed scene, and memory over many samples.
+
+* own work = a dataset sample's wall time minus the time inside Blender's render calls
+  (sampling + solve, posing, camera/light/colours, PNG + depth EXR writes, depth read
+  and visibility, annotation, manifest), WORKBENCH 256 x 256, image pass; and the same
+  without the time inside Blender's image encoders (``save_render``).
+* throughput: the same samples (pose, camera, light, colours) rendered by hand_rig's
+  dataset loop and by a bare loop (set the same pose/camera, ``render.render``,
+  ``save_render`` PNG), WORKBENCH and CYCLES (16 samples, CPU) at 256 x 256, sample by
+  sample in turn; ratio = median bare time / median hand_rig time.
+* memory: RSS growth between sample 20 and the last of a long run in one process
+  (64 x 64 WORKBENCH, image + mask passes); 1,000 samples (300 with ``quick``).
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from hand_rig.core.dataset import generate, parse_config
+from hand_rig.core.dataset.camera import look_at, sphere_direction
+from hand_rig.core.dataset.progress import rss_mb
+from hand_rig.core.dataset.runner import load_model
+from hand_rig.core.dataset.sampler import Sampler
+
+
+def _renderer(cfg):
+    from hand_rig.render.dataset import DatasetRenderer
+
+    return DatasetRenderer(cfg, load_model(cfg))
+
+
+def _bare_sample(renderer, sample, path):
+    """Render one sample with only what a bare script must do; return its seconds."""
+    import bpy
+
+    from hand_rig.render.scene import _set_image_format
+
+    sc = renderer.scene
+    _set_image_format(sc.scene.render.image_settings, "rgb")
+    t0 = time.perf_counter()
+    sc.pose(sample.side, sample.pose, sample.scale)
+    sc.set_camera(sample.camera)
+    c = sample.keypoints_world.mean(axis=0)
+    d = sphere_direction(sample.light["azimuth_deg"], sample.light["elevation_deg"])
+    sc.set_light(look_at(c + d, c), sample.light["strength"])
+    sc.set_skin(sample.skin_rgb)
+    sc.set_background(sample.background_rgb, sample.light["ambient"])
+    bpy.ops.render.render(write_still=False)
+    bpy.data.images["Render Result"].save_render(str(path), scene=sc.scene)
+    return time.perf_counter() - t0
+
+
+def _throughput(engine, samples, n, tmp):
+    """Bare and hand_rig per-sample times, interleaved sample by sample (same samples).
+
+    Interleaving makes both loops see the same machine load (the development machine is
+    shared); the figures are medians.
+    """
+    cfg = parse_config({"render": {"resolution": [256, 256], "engine": engine,
+                                   "samples": samples, "passes": ["image"]}})
+    r = _renderer(cfg)
+    generate(tmp / f"warm_{engine}", count=2, seed=99, config=cfg, renderer=r)  # warm up
+    sampler = Sampler(cfg, load_model(cfg), r.skeletons)
+    bare, timings = [], []
+    out = tmp / f"hr_{engine}"
+    for k in range(n):
+        bare.append(_bare_sample(r, sampler.draw(5, k), tmp / f"bare_{engine}_{k}.png"))
+        generate(out, count=n, seed=5, config=cfg, renderer=r, timings=timings, limit=1,
+                 resume=True)
+    ours = [t for t, _, _ in timings]
+    return statistics.median(bare), statistics.median(ours), timings
+
+
+def run(quick=False):
+    """Measure; see the module docstring.
+
+    Parameters
+    ----------
+    quick : bool
+        Fewer samples (300 for the memory figure).
+
+    Returns
+    -------
+    list of dict
+    """
+    out = []
+    with tempfile.TemporaryDirectory(prefix="hand_rig_bench_") as d:
+        tmp = Path(d)
+        n_wb = 20 if quick else 60
+        bare, ours, timings = _throughput("WORKBENCH", 1, n_wb, tmp)
+        own = [t - e for t, e, _ in timings]
+        own_ms = 1e3 * statistics.median(own)
+        enc_ms = 1e3 * statistics.median(c for _, _, c in timings)
+        eng_ms = 1e3 * statistics.median(e for _, e, _ in timings)
+        out.append({"name": "render: hand_rig work per sample (WORKBENCH 256², excl. engine)",
+                    "value": own_ms, "unit": "ms", "target": "<= 5 ms",
+                    "baseline": f"engine {eng_ms:.1f} ms", "ok": own_ms <= 5.0,
+                    "note": f"median of {len(own)} samples; includes Blender's PNG + depth EXR "
+                            f"encoders ({enc_ms:.1f} ms)"})
+        pure = [t - e - c for t, e, c in timings]
+        pure_ms = 1e3 * statistics.median(pure)
+        out.append({"name": "render: hand_rig work per sample, excl. engine and encoders",
+                    "value": pure_ms, "unit": "ms", "target": "<= 5 ms",
+                    "baseline": f"encoders {enc_ms:.1f} ms (PNG also in the bare loop)",
+                    "ok": pure_ms <= 5.0,
+                    "note": "solve, pose, camera/light, depth read + visibility, annotation, "
+                            "manifest"})
+        out.append({"name": "render: throughput WORKBENCH 256² vs bare loop",
+                    "value": bare / ours, "unit": "x", "target": ">= 0.9 x",
+                    "baseline": f"bare {1e3 * bare:.1f} ms/sample, hand_rig "
+                                f"{1e3 * ours:.1f} ms/sample", "ok": bare / ours >= 0.9,
+                    "note": f"medians of {n_wb} samples each, interleaved"})
+        n_cy = 3 if quick else 8
+        bare, ours, _ = _throughput("CYCLES", 16, n_cy, tmp)
+        out.append({"name": "render: throughput CYCLES 16 spp 256² vs bare loop",
+                    "value": bare / ours, "unit": "x", "target": ">= 0.9 x",
+                    "baseline": f"bare {1e3 * bare:.0f} ms/sample, hand_rig "
+                                f"{1e3 * ours:.0f} ms/sample", "ok": bare / ours >= 0.9,
+                    "note": f"medians of {n_cy} samples each, interleaved, CPU"})
+        n_mem = 300 if quick else 1000
+        cfg = parse_config({"render": {"resolution": [64, 64], "passes": ["image", "mask"]}})
+        r = _renderer(cfg)
+        generate(tmp / "mem", count=n_mem, seed=3, config=cfg, renderer=r, limit=20)
+        rss20 = rss_mb()
+        generate(tmp / "mem", count=n_mem, seed=3, config=cfg, renderer=r, resume=True)
+        growth = rss_mb() - rss20
+        out.append({"name": f"render: RSS growth over {n_mem} samples (one process)",
+                    "value": growth, "unit": "MB", "target": "<= 50 MB over 1,000",
+                    "baseline": f"RSS {rss20:.0f} MB after 20 samples",
+                    "ok": growth <= 50.0 * n_mem / 1000.0 or growth <= 50.0,
+                    "note": "64² WORKBENCH, image + mask; orphans purged every 50"})
+    return out
+
+
+if __name__ == "__main__":
+    for row in run(quick=True):
+        print(row)

@@ -1,0 +1,198 @@
+"""Pinhole cameras: placement on a sphere, intrinsics ``K``, extrinsics, projection.
+
+Conventions (documented in docs/pipelines.md):
+
+* World = the scene's frame; a hand at the origin has its model frame (+Y distal,
+  +Z out of the palm).
+* ``matrix_world`` is the Blender camera object's matrix (camera looks down its -Z,
+  +Y is image up).
+* ``extrinsics`` is the OpenCV world-to-camera matrix ``[R | t]`` (camera +X right,
+  +Y down, +Z forward): ``x_cam = R @ x_world + t``.
+* Pixels: ``u`` to the right, ``v`` down, origin at the top-left *corner* of the
+  image (pixel ``(i, j)`` covers ``[j, j+1) x [i, i+1)``), so
+  ``[u, v, 1] ~ K @ x_cam`` with ``cx = W/2``, ``cy = H/2``. This is FreiHAND's
+  ``uv = K @ xyz / z``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import HandRigError
+
+#: Blender camera frame (-Z forward, +Y up) to OpenCV (+Z forward, +Y down).
+_BLENDER_TO_CV = np.diag([1.0, -1.0, -1.0])
+
+
+def look_at(location, target, up=(0.0, 1.0, 0.0)):
+    """Blender camera ``matrix_world`` looking from ``location`` at ``target``.
+
+    Parameters
+    ----------
+    location, target : array_like
+        Shape ``(3,)``, metres.
+    up : array_like
+        World direction that should appear up in the image; when it is parallel to
+        the viewing direction, world +Z (or +X) is used instead.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(4, 4)``.
+    """
+    loc = np.asarray(location, dtype=np.float64)
+    fwd = np.asarray(target, dtype=np.float64) - loc
+    n = np.linalg.norm(fwd)
+    if n < 1e-9:
+        raise HandRigError("camera location and target coincide", where="camera")
+    fwd /= n
+    for cand in (up, (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)):
+        u = np.asarray(cand, dtype=np.float64)
+        right = np.cross(fwd, u)
+        if np.linalg.norm(right) > 1e-6:
+            break
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, fwd)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, true_up, -fwd, loc
+    return m
+
+
+def sphere_direction(azimuth_deg, elevation_deg):
+    """Unit direction from the target to a camera on a sphere around the hand.
+
+    Azimuth turns about the hand's +Y (distal) axis starting at +Z (the palm side,
+    positive towards +X); elevation tilts towards +Y (over the fingertips).
+
+    Parameters
+    ----------
+    azimuth_deg, elevation_deg : float
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(3,)``.
+    """
+    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+    return np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera as Blender renders it (sensor fit AUTO, square pixels).
+
+    Attributes
+    ----------
+    matrix_world : numpy.ndarray
+        Shape ``(4, 4)``, Blender camera object matrix (no scale).
+    lens_mm, sensor_mm : float
+        Focal length and sensor size (the sensor spans the larger image side).
+    width, height : int
+        Resolution in pixels.
+    name : str
+        Camera name (used in file names of multi-camera sequences).
+    """
+
+    matrix_world: np.ndarray
+    lens_mm: float
+    sensor_mm: float
+    width: int
+    height: int
+    name: str = "camera"
+
+    @property
+    def K(self):  # noqa: N802 (the standard name)
+        """Intrinsics, shape ``(3, 3)``, pixels."""
+        f = self.lens_mm / self.sensor_mm * max(self.width, self.height)
+        return np.array([[f, 0.0, self.width / 2.0], [0.0, f, self.height / 2.0],
+                         [0.0, 0.0, 1.0]])
+
+    @property
+    def extrinsics(self):
+        """OpenCV world-to-camera ``[R | t]`` as a ``(4, 4)`` matrix."""
+        m = np.asarray(self.matrix_world, dtype=np.float64)
+        r = m[:3, :3]
+        out = np.eye(4)
+        out[:3, :3] = _BLENDER_TO_CV @ r.T
+        out[:3, 3] = -out[:3, :3] @ m[:3, 3]
+        return out
+
+    def to_camera(self, points_world):
+        """World points to OpenCV camera coordinates.
+
+        Parameters
+        ----------
+        points_world : array_like
+            Shape ``(..., 3)``, metres.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(..., 3)``; ``z`` is the depth in front of the camera.
+        """
+        e = self.extrinsics
+        return np.asarray(points_world, dtype=np.float64) @ e[:3, :3].T + e[:3, 3]
+
+    def project(self, points_world):
+        """Pixel coordinates ``(u, v)`` and camera coordinates of world points.
+
+        Parameters
+        ----------
+        points_world : array_like
+            Shape ``(..., 3)``.
+
+        Returns
+        -------
+        uv : numpy.ndarray
+            Shape ``(..., 2)``; NaN for points behind the camera.
+        xyz : numpy.ndarray
+            Shape ``(..., 3)`` camera coordinates (OpenCV).
+        """
+        xyz = self.to_camera(points_world)
+        z = xyz[..., 2:3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uvw = xyz @ self.K.T
+            uv = np.where(z > 1e-9, uvw[..., :2] / z, np.nan)
+        return uv, xyz
+
+    def to_dict(self):
+        """JSON-ready description (K, extrinsics, Blender matrix, lens, resolution)."""
+        return {
+            "name": self.name,
+            "K": _rounded(self.K),
+            "extrinsics_world_to_camera": _rounded(self.extrinsics),
+            "matrix_world": _rounded(self.matrix_world),
+            "lens_mm": self.lens_mm, "sensor_mm": self.sensor_mm,
+            "resolution": [self.width, self.height],
+        }
+
+
+def _rounded(a, digits=9):
+    return np.round(np.asarray(a, dtype=np.float64), digits).tolist()
+
+
+def framing_distance(radius_m, lens_mm, sensor_mm, width, height, margin=1.05):
+    """Camera distance at which a sphere of ``radius_m`` fills the image's short side.
+
+    Parameters
+    ----------
+    radius_m : float
+        Radius of the sphere to frame.
+    lens_mm, sensor_mm : float
+        Camera lens and sensor.
+    width, height : int
+        Resolution.
+    margin : float
+        > 1 leaves space around the sphere.
+
+    Returns
+    -------
+    float
+        Distance from the sphere's centre, metres.
+    """
+    short = sensor_mm * min(width, height) / max(width, height)
+    half_fov = math.atan(short / (2.0 * lens_mm))
+    return margin * radius_m / math.sin(half_fov)

@@ -1,0 +1,184 @@
+"""Dataset configuration: the documented distributions of ``python -m hand_rig dataset``.
+
+Every field is optional; :func:`parse_config` fills in the defaults below and
+returns the normalised document, whose canonical JSON is hashed
+(:func:`config_hash`) and recorded in every annotation. Ranges ``[a, b]`` are
+sampled uniformly unless the field's doc says otherwise; a single number is a fixed
+value. See docs/pipelines.md for the meaning of each field.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+
+from ..errors import HandRigError
+from ..jsonio import read_json
+from . import _check as ck
+
+CONFIG_FORMAT = "hand_rig.dataset_config"
+CONFIG_VERSION = 1
+
+#: Fitzpatrick-like skin palette (linear-ish sRGB albedo), light to dark.
+SKIN_TONES = ([0.93, 0.76, 0.65], [0.87, 0.66, 0.53], [0.78, 0.56, 0.42],
+              [0.64, 0.44, 0.31], [0.45, 0.30, 0.20], [0.30, 0.20, 0.14])
+
+DEFAULTS = {
+    "render": {"resolution": [256, 256], "engine": "WORKBENCH", "samples": 16,
+               "passes": ["image", "mask"], "transparent": False},
+    "model": None,
+    "sides": ["R", "L"],
+    "hand_scale": [0.85, 1.15],
+    "posture": {"grip": [-0.3, 1.0], "grip_flex_deg": 70.0, "flex_sigma_deg": 15.0,
+                "abd_sigma_deg": 8.0, "pins": [0, 3], "strength": 1.0, "use_limits": True},
+    "camera": {"azimuth_deg": [-180.0, 180.0], "elevation_deg": [-60.0, 75.0],
+               "distance_m": None, "lens_mm": [35.0, 70.0], "sensor_mm": 36.0,
+               "roll_deg": [-30.0, 30.0], "target_jitter_m": 0.01},
+    "light": {"azimuth_offset_deg": [-70.0, 70.0], "elevation_deg": [10.0, 70.0],
+              "strength": [2.0, 5.0], "ambient": [0.15, 0.5]},
+    "skin": {"tones": [list(t) for t in SKIN_TONES], "jitter": 0.03},
+    "background": {"min": [0.0, 0.0, 0.0], "max": [1.0, 1.0, 1.0]},
+    "recycle_every": 500,
+}
+
+_TOP = ("format", "version", "description") + tuple(DEFAULTS)
+
+
+def load_config(path):
+    """Read and validate a dataset config file (``None`` = all defaults).
+
+    Parameters
+    ----------
+    path : str or os.PathLike or None
+
+    Returns
+    -------
+    dict
+        The normalised config.
+    """
+    if path is None:
+        return parse_config({})
+    data = read_json(path)
+    try:
+        return parse_config(data)
+    except HandRigError as exc:
+        raise HandRigError(str(exc), where=str(path)) from None
+
+
+def parse_config(data):
+    """Validate a config document and fill in the defaults.
+
+    Parameters
+    ----------
+    data : dict
+
+    Returns
+    -------
+    dict
+        Normalised config (every field present, ranges as ``[a, b]``).
+    """
+    ck.obj(data, "config")
+    ck.no_unknown(data, _TOP, "config")
+    if "format" in data and data["format"] != CONFIG_FORMAT:
+        raise HandRigError(f"must be {CONFIG_FORMAT!r}; got {data['format']!r}", where="format")
+    if "version" in data and data["version"] != CONFIG_VERSION:
+        raise HandRigError(f"unsupported version {data['version']!r}; this hand_rig reads "
+                           f"version {CONFIG_VERSION}", where="version")
+    d = copy.deepcopy(DEFAULTS)
+    for key in ("render", "posture", "camera", "light", "skin", "background"):
+        if key in data:
+            block = ck.obj(data[key], key)
+            if key != "render":
+                ck.no_unknown(block, DEFAULTS[key], key)
+            d[key].update(block)
+    for key in ("model", "sides", "hand_scale", "recycle_every"):
+        if key in data:
+            d[key] = data[key]
+    out = {"format": CONFIG_FORMAT, "version": CONFIG_VERSION}
+    out["render"] = ck.render_settings(d["render"])
+    if d["model"] is not None and not isinstance(d["model"], str):
+        raise HandRigError(f"expected a model file path or null; got {d['model']!r}",
+                           where="model")
+    out["model"] = d["model"]
+    sides = d["sides"]
+    if not isinstance(sides, list) or not sides:
+        raise HandRigError(f"expected a non-empty list of 'R'/'L'; got {sides!r}", where="sides")
+    out["sides"] = [ck.side(s, f"sides[{i}]") for i, s in enumerate(sides)]
+    out["hand_scale"] = ck.interval(d["hand_scale"], "hand_scale", 0.2, 5.0)
+    p, w = d["posture"], "posture"
+    pins = ck.interval(p["pins"], f"{w}.pins", 0, 25)
+    if not all(float(v).is_integer() for v in pins):
+        raise HandRigError(f"expected integer pin counts; got {p['pins']!r}", where=f"{w}.pins")
+    if not isinstance(p["use_limits"], bool):
+        raise HandRigError(f"expected true or false; got {p['use_limits']!r}",
+                           where=f"{w}.use_limits")
+    out["posture"] = {
+        "grip": ck.interval(p["grip"], f"{w}.grip", -2.0, 2.0),
+        "grip_flex_deg": ck.number(p["grip_flex_deg"], f"{w}.grip_flex_deg", -180, 180),
+        "flex_sigma_deg": ck.number(p["flex_sigma_deg"], f"{w}.flex_sigma_deg", 0, 180),
+        "abd_sigma_deg": ck.number(p["abd_sigma_deg"], f"{w}.abd_sigma_deg", 0, 180),
+        "pins": [int(v) for v in pins],
+        "strength": ck.number(p["strength"], f"{w}.strength", 0.0, 100.0),
+        "use_limits": p["use_limits"],
+    }
+    c, w = d["camera"], "camera"
+    out["camera"] = {
+        "azimuth_deg": ck.interval(c["azimuth_deg"], f"{w}.azimuth_deg", -360, 360),
+        "elevation_deg": ck.interval(c["elevation_deg"], f"{w}.elevation_deg", -90, 90),
+        "distance_m": (None if c["distance_m"] is None
+                       else ck.interval(c["distance_m"], f"{w}.distance_m", 1e-3, 1e4)),
+        "lens_mm": ck.interval(c["lens_mm"], f"{w}.lens_mm", 1.0, 5000.0),
+        "sensor_mm": ck.number(c["sensor_mm"], f"{w}.sensor_mm", 1.0, 500.0),
+        "roll_deg": ck.interval(c["roll_deg"], f"{w}.roll_deg", -180, 180),
+        "target_jitter_m": ck.number(c["target_jitter_m"], f"{w}.target_jitter_m", 0.0, 10.0),
+    }
+    li, w = d["light"], "light"
+    out["light"] = {
+        "azimuth_offset_deg": ck.interval(li["azimuth_offset_deg"], f"{w}.azimuth_offset_deg",
+                                          -360, 360),
+        "elevation_deg": ck.interval(li["elevation_deg"], f"{w}.elevation_deg", -90, 90),
+        "strength": ck.interval(li["strength"], f"{w}.strength", 0.0, 1000.0),
+        "ambient": ck.interval(li["ambient"], f"{w}.ambient", 0.0, 100.0),
+    }
+    s, w = d["skin"], "skin"
+    if not isinstance(s["tones"], list) or not s["tones"]:
+        raise HandRigError(f"expected a non-empty list of [r, g, b]; got {s['tones']!r}",
+                           where=f"{w}.tones")
+    out["skin"] = {"tones": [ck.rgb(t, f"{w}.tones[{i}]") for i, t in enumerate(s["tones"])],
+                   "jitter": ck.number(s["jitter"], f"{w}.jitter", 0.0, 1.0)}
+    b, w = d["background"], "background"
+    lo, hi = ck.rgb(b["min"], f"{w}.min"), ck.rgb(b["max"], f"{w}.max")
+    for i in range(3):
+        if lo[i] > hi[i]:
+            raise HandRigError(f"min {lo[i]:g} is above max {hi[i]:g}", where=f"{w}.min[{i}]")
+    out["background"] = {"min": lo, "max": hi}
+    out["recycle_every"] = ck.number(d["recycle_every"], "recycle_every", 0, 10**9,
+                                     integer=True)
+    return out
+
+
+def config_hash(config, model_dict=None, skeletons=None):
+    """SHA-256 (first 16 hex digits) of the canonical JSON of a normalised config.
+
+    Parameters
+    ----------
+    config : dict
+        From :func:`parse_config`.
+    model_dict : dict, optional
+        The posture model actually used (so that editing the model file changes the
+        hash even when its path does not).
+    skeletons : dict, optional
+        Side -> skeleton dict of the hands actually used.
+
+    Returns
+    -------
+    str
+    """
+    # recycle_every is operational: it does not change any sample.
+    doc = {"config": {k: v for k, v in config.items() if k != "recycle_every"},
+           "model": model_dict}
+    if skeletons:
+        doc["skeletons"] = skeletons
+    text = json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]

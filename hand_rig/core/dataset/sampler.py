@@ -1,0 +1,183 @@
+"""Natural posture, camera, light and colour sampling: one sample per (seed, index).
+
+Every sample is a pure function of ``(seed, index, config, model)``: its random
+generator is ``numpy.random.Generator(PCG64(SeedSequence([seed, index])))``, and
+the draws happen in one fixed order (:func:`draw_sample`). Nothing depends on which
+process, shard or order produced the sample.
+
+Distributions (defaults in :mod:`.config`; documented in docs/pipelines.md):
+
+* side: uniform over ``sides``; hand scale: uniform in ``hand_scale`` (the armature
+  object's uniform scale; 1 = the default 0.19 m hand).
+* posture: a grip level ``g ~ U(grip)``; direct torque on each flexion DOF
+  ``k_i (g * grip_flex_deg + N(0, flex_sigma_deg))`` and on each abduction DOF
+  ``k_i N(0, abd_sigma_deg)`` (``k_i`` = stiffness, so the numbers are the degrees a
+  lone spring would deflect); ``n ~ U{pins}`` DOFs drawn without replacement are
+  pinned at ``U(min_deg, max_deg)`` of their limits. The equilibrium with limits
+  (:meth:`PostureModel.solve`) turns this into a natural posture.
+* camera: direction uniform on the sphere's zone ``azimuth x elevation`` (uniform in
+  ``sin(elevation)``, so uniform in area) around the hand's centre plus a Gaussian
+  target jitter; lens uniform; distance uniform, or (``null``) framing the hand;
+  roll uniform about the viewing axis.
+* light: a sun at ``azimuth + U(azimuth_offset_deg)`` (relative to the camera) and
+  ``U(elevation_deg)``, strength uniform; ambient (world) strength uniform.
+* skin: a palette tone plus ``N(0, jitter)`` per channel; background: uniform per
+  channel between ``min`` and ``max``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..fk import keypoints
+from ..skeleton import DOF_NAMES, Skeleton
+from .camera import Camera, framing_distance, look_at, sphere_direction
+from .sequence import hand_bounds
+
+_FLEX = np.array([n.endswith(".flex") for n in DOF_NAMES])
+
+
+def sample_rng(seed, index):
+    """The random generator of sample ``index`` of a run with ``seed``.
+
+    Parameters
+    ----------
+    seed, index : int
+        Non-negative integers.
+
+    Returns
+    -------
+    numpy.random.Generator
+    """
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(index)])))
+
+
+@dataclass(frozen=True)
+class Sample:
+    """Everything needed to pose, light, render and annotate one sample.
+
+    Attributes
+    ----------
+    index, seed : int
+    side : str
+    scale : float
+        Uniform object scale of the hand.
+    torques : numpy.ndarray
+        Shape ``(25,)`` direct torques.
+    pins : dict
+        DOF -> pinned angle (deg).
+    pose : numpy.ndarray
+        Shape ``(31,)``: wrist (zeros) + solved joint angles (deg).
+    keypoints_world : numpy.ndarray
+        Shape ``(21, 3)``, metres, world frame (hand object at the origin).
+    camera : Camera
+    light : dict
+        ``azimuth_deg``, ``elevation_deg`` (sun direction towards the light, in the
+        same sphere convention as the camera), ``strength``, ``ambient``.
+    skin_rgb, background_rgb : list of float
+    warnings : list of str
+    energy : float
+        Unnaturalness of the solved posture.
+    """
+
+    index: int
+    seed: int
+    side: str
+    scale: float
+    torques: np.ndarray
+    pins: dict
+    pose: np.ndarray
+    keypoints_world: np.ndarray
+    camera: Camera
+    light: dict
+    skin_rgb: list
+    background_rgb: list
+    warnings: list
+    energy: float
+
+
+class Sampler:
+    """Draws samples for one (config, model); caches skeletons per side.
+
+    Parameters
+    ----------
+    config : dict
+        Normalised config (:func:`~.config.parse_config`).
+    model : PostureModel
+    skeletons : dict, optional
+        Side -> :class:`Skeleton` of the hands rendered (e.g. the sample-scan hand);
+        default: ``Skeleton.default(side)``.
+    """
+
+    def __init__(self, config, model, skeletons=None):
+        self.config = config
+        self.model = model
+        self._skeletons = {s: Skeleton.default(s) for s in ("R", "L")}
+        self._skeletons.update(skeletons or {})
+
+    def skeleton(self, side):
+        """Default skeleton of ``side`` (scale 1)."""
+        return self._skeletons[side]
+
+    def draw(self, seed, index):
+        """Draw sample ``index`` (see the module doc for the distributions).
+
+        Parameters
+        ----------
+        seed, index : int
+
+        Returns
+        -------
+        Sample
+        """
+        cfg, model = self.config, self.model
+        rng = sample_rng(seed, index)
+        side = cfg["sides"][int(rng.integers(len(cfg["sides"])))]
+        scale = float(rng.uniform(*cfg["hand_scale"]))
+        p = cfg["posture"]
+        grip = float(rng.uniform(*p["grip"]))
+        noise = rng.standard_normal(len(DOF_NAMES))
+        deflect = np.where(_FLEX, grip * p["grip_flex_deg"] + p["flex_sigma_deg"] * noise,
+                           p["abd_sigma_deg"] * noise)
+        torques = model.stiffness * deflect
+        n_pins = int(rng.integers(p["pins"][0], p["pins"][1] + 1))
+        chosen = sorted(int(k) for k in rng.choice(len(DOF_NAMES), size=n_pins, replace=False))
+        u = rng.uniform(size=n_pins)
+        pins = {DOF_NAMES[k]: float(model.min_deg[k] + (model.max_deg[k] - model.min_deg[k])
+                                    * u[j]) for j, k in enumerate(chosen)}
+        for k in chosen:
+            torques[k] = 0.0
+        res = model.solve(torques=torques, pins=pins or None, use_limits=p["use_limits"],
+                          strength=p["strength"])
+        pose = np.concatenate([np.zeros(6), res.angles])
+        kp = scale * keypoints(self._skeletons[side], pose)
+        centre, radius = hand_bounds(kp, pad_m=0.015 * scale)
+        c = cfg["camera"]
+        az = float(rng.uniform(*c["azimuth_deg"]))
+        s_lo, s_hi = (math.sin(math.radians(e)) for e in c["elevation_deg"])
+        el = math.degrees(math.asin(float(rng.uniform(s_lo, s_hi))))
+        lens = float(rng.uniform(*c["lens_mm"]))
+        roll = float(rng.uniform(*c["roll_deg"]))
+        jitter = c["target_jitter_m"] * rng.standard_normal(3)
+        w, h = cfg["render"]["resolution"]
+        dist = (float(rng.uniform(*c["distance_m"])) if c["distance_m"] is not None
+                else framing_distance(radius, lens, c["sensor_mm"], w, h))
+        target = centre + jitter
+        m = look_at(target + dist * sphere_direction(az, el), target)
+        cr, sr = math.cos(math.radians(roll)), math.sin(math.radians(roll))
+        m[:3, :2] = m[:3, :2] @ np.array([[cr, sr], [-sr, cr]])
+        camera = Camera(m, lens, c["sensor_mm"], w, h, "camera")
+        li = cfg["light"]
+        light = {"azimuth_deg": az + float(rng.uniform(*li["azimuth_offset_deg"])),
+                 "elevation_deg": float(rng.uniform(*li["elevation_deg"])),
+                 "strength": float(rng.uniform(*li["strength"])),
+                 "ambient": float(rng.uniform(*li["ambient"]))}
+        tones = cfg["skin"]["tones"]
+        tone = np.asarray(tones[int(rng.integers(len(tones)))])
+        skin = np.clip(tone + cfg["skin"]["jitter"] * rng.standard_normal(3), 0.0, 1.0)
+        bg = rng.uniform(cfg["background"]["min"], cfg["background"]["max"])
+        return Sample(int(index), int(seed), side, scale, torques, pins, pose, kp, camera, light,
+                      skin.tolist(), bg.tolist(), list(res.warnings), float(res.energy))

@@ -1,0 +1,305 @@
+"""Measured quality of a skin mesh against the generator's ground truth.
+
+* Surface error both ways: mesh -> surface (area-weighted samples of the mesh, distance
+  to the tangent plane of the nearest ground-truth sample) and surface -> mesh
+  (coverage: every ground-truth sample to its nearest triangle, exactly).
+* Link labels: each vertex against the label of the nearest ground-truth sample.
+* Topology counts (see :func:`.section.mesh_topology`).
+* Continuity under motion: the mesh skinned rigidly (one link per vertex) with the
+  core forward kinematics; the largest edge stretch and the boundary loops per pose.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..fk import link_frames
+from ..skeleton import DOF_NAMES
+from .section import mesh_topology
+from .weights import joint_weights
+
+
+def sample_mesh(vertices, faces, n=60000, seed=0):
+    """Area-weighted random points on a triangle mesh.
+
+    Parameters
+    ----------
+    vertices : numpy.ndarray
+        ``(V, 3)``.
+    faces : numpy.ndarray
+        ``(F, 3)``.
+    n : int
+        Number of samples.
+    seed : int
+        Random seed.
+
+    Returns
+    -------
+    points : numpy.ndarray
+        ``(n, 3)``.
+    face : numpy.ndarray
+        ``(n,)`` triangle of each sample.
+    """
+    rng = np.random.default_rng(seed)
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    face = rng.choice(len(faces), size=n, p=area / area.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    pts = a[face] + u[:, None] * (b[face] - a[face]) + v[:, None] * (c[face] - a[face])
+    return pts, face
+
+
+def point_triangle_distance(p, a, b, c):
+    """Exact distance of points to triangles (row-wise; Ericson's closest point).
+
+    Parameters
+    ----------
+    p, a, b, c : numpy.ndarray
+        ``(N, 3)`` each.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N,)``.
+    """
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    denom = va + vb + vc
+    denom = np.where(np.abs(denom) < 1e-30, 1e-30, denom)
+    v = vb / denom
+    w = vc / denom
+    q = a + v[:, None] * ab + w[:, None] * ac  # interior
+    # Regions, later assignments win only where their condition holds.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ab = np.clip(d1 / (d1 - d3), 0, 1)
+        t_ac = np.clip(d2 / (d2 - d6), 0, 1)
+        t_bc = np.clip((d4 - d3) / ((d4 - d3) + (d5 - d6)), 0, 1)
+    e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+    q = np.where(e_ab[:, None], a + np.nan_to_num(t_ab)[:, None] * ab, q)
+    q = np.where(e_ac[:, None], a + np.nan_to_num(t_ac)[:, None] * ac, q)
+    q = np.where(e_bc[:, None], b + np.nan_to_num(t_bc)[:, None] * (c - b), q)
+    q = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, q)
+    q = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, q)
+    q = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, q)
+    return np.linalg.norm(p - q, axis=1)
+
+
+def surface_to_mesh(points, vertices, faces, k=8):
+    """Distance of every point to the nearest triangle of a mesh.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        ``(N, 3)`` query points.
+    vertices, faces : numpy.ndarray
+        The mesh.
+    k : int
+        Candidate triangles per point (from the nearest dense mesh samples).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N,)``.
+    """
+    samples, face = sample_mesh(vertices, faces, n=max(20 * len(faces), 50000), seed=1)
+    # Add the centroids so that every triangle is a candidate somewhere.
+    cen = vertices[faces].mean(axis=1)
+    samples = np.vstack([samples, cen])
+    face = np.concatenate([face, np.arange(len(faces))])
+    _, nn = cKDTree(samples).query(points, k=k)
+    best = np.full(len(points), np.inf)
+    for j in range(k):
+        f = faces[face[nn[:, j]]]
+        d = point_triangle_distance(points, vertices[f[:, 0]], vertices[f[:, 1]],
+                                    vertices[f[:, 2]])
+        best = np.minimum(best, d)
+    return best
+
+
+def _stats(d_m):
+    d = np.asarray(d_m) * 1e3
+    return {"rms_mm": float(np.sqrt(np.mean(d ** 2))), "p95_mm": float(np.percentile(d, 95)),
+            "max_mm": float(d.max()), "mean_mm": float(d.mean())}
+
+
+def surface_error(mesh, truth_points, truth_normals, exclude=None):
+    """Both-way surface error of a mesh against dense ground-truth samples.
+
+    Parameters
+    ----------
+    mesh : SkinMesh
+        The mesh.
+    truth_points, truth_normals : numpy.ndarray
+        ``(T, 3)`` ground-truth samples and unit normals.
+    exclude : numpy.ndarray, optional
+        ``(T,)`` bool: truth samples not expected to be covered (the wrist cut).
+
+    Returns
+    -------
+    dict
+        ``mesh_to_surface`` and ``surface_to_mesh``: ``rms_mm``, ``p95_mm``, ``max_mm``,
+        ``mean_mm``.
+    """
+    tp = np.asarray(truth_points, float)
+    tn = np.asarray(truth_normals, float)
+    samples, _ = sample_mesh(mesh.vertices, mesh.faces)
+    _, nn = cKDTree(tp).query(samples)
+    m2s = np.abs(np.einsum("ij,ij->i", samples - tp[nn], tn[nn]))
+    keep = np.ones(len(tp), bool) if exclude is None else ~np.asarray(exclude, bool)
+    s2m = surface_to_mesh(tp[keep], mesh.vertices, mesh.faces)
+    return {"mesh_to_surface": _stats(m2s), "surface_to_mesh": _stats(s2m)}
+
+
+def label_accuracy(mesh, truth_points, truth_labels):
+    """Fraction of vertices whose link label equals that of the nearest truth sample.
+
+    Parameters
+    ----------
+    mesh : SkinMesh
+    truth_points : numpy.ndarray
+        ``(T, 3)``.
+    truth_labels : numpy.ndarray
+        ``(T,)`` link indices.
+
+    Returns
+    -------
+    float
+    """
+    _, nn = cKDTree(np.asarray(truth_points, float)).query(mesh.vertices)
+    return float(np.mean(np.asarray(truth_labels)[nn] == mesh.labels))
+
+
+def named_poses():
+    """The test poses: ``fist`` and ``spread`` (25 joint angles, degrees).
+
+    Returns
+    -------
+    dict
+        Name -> ``(25,)`` array.
+    """
+    fist = np.zeros(len(DOF_NAMES))
+    spread = np.zeros(len(DOF_NAMES))
+    for k, name in enumerate(DOF_NAMES):
+        digit, joint, axis = name.split(".")
+        if axis == "flex":
+            fist[k] = {"mcp": 85.0, "pip": 95.0, "dip": 60.0, "hm": 15.0, "tm": 35.0,
+                       "ip": 50.0}.get(joint, 0.0)
+            if digit == "thumb" and joint == "mcp":
+                fist[k] = 40.0
+        elif joint in ("mcp",) and digit != "thumb":
+            spread[k] = 18.0 if digit != "middle" else 0.0
+        elif digit == "thumb" and joint == "tm":
+            spread[k] = 45.0
+    return {"fist": fist, "spread": spread}
+
+
+def deform(mesh, skeleton, joint_deg, weights=None):
+    """Move the vertices with their links, as Blender's Armature modifier (linear blend).
+
+    Parameters
+    ----------
+    mesh : SkinMesh
+    skeleton : Skeleton
+        The placement the mesh was built with.
+    joint_deg : numpy.ndarray
+        ``(25,)`` joint angles, degrees.
+    weights : tuple, optional
+        ``(links (V, 2), weights (V, 2))`` from :func:`.weights.joint_weights`; default
+        rigid (each vertex with its label, weight 1.0).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(V, 3)`` deformed vertices.
+    """
+    world = link_frames(skeleton, np.asarray(joint_deg, float))
+    skin = world @ np.linalg.inv(skeleton.rest)  # (L, 4, 4)
+    if weights is None:
+        m = skin[mesh.labels]
+    else:
+        links, w = weights
+        m = skin[links[:, 0]] * w[:, 0, None, None] + skin[links[:, 1]] * w[:, 1, None, None]
+    return np.einsum("vij,vj->vi", m[:, :3, :3], mesh.vertices) + m[:, :3, 3]
+
+
+def stretch(mesh, skeleton, poses=None, weights=None):
+    """Edge stretch and boundary loops of the rigidly skinned mesh in some poses.
+
+    Parameters
+    ----------
+    mesh : SkinMesh
+    skeleton : Skeleton
+    poses : dict, optional
+        Name -> ``(25,)`` degrees; default :func:`named_poses`.
+    weights : tuple, optional
+        As for :func:`deform`.
+
+    Returns
+    -------
+    dict
+        Per pose: ``max_stretch``, ``p99_stretch``, ``min_ratio``, ``boundary_loops``.
+    """
+    poses = named_poses() if poses is None else poses
+    f = mesh.faces
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
+                  axis=0)
+    rest = np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1)
+    rest = np.maximum(rest, 1e-9)
+    loops0 = mesh_topology(f, len(mesh.vertices))["boundary_loops"]
+    out = {}
+    for name, q in poses.items():
+        v = deform(mesh, skeleton, q, weights)
+        ratio = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) / rest
+        out[name] = {"max_stretch": float(ratio.max()),
+                     "p99_stretch": float(np.percentile(ratio, 99)),
+                     "min_ratio": float(ratio.min()),
+                     "boundary_loops": loops0}
+    return out
+
+
+def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0):
+    """All quality figures of a mesh (JSON-ready).
+
+    Parameters
+    ----------
+    mesh : SkinMesh
+    skeleton : Skeleton
+    truth : mapping
+        ``points``, ``normals``, ``labels`` and optionally the surface's ``surf_cut_point``
+        / ``surf_cut_normal`` (samples on the wrist cut are not expected to be covered).
+    poses : dict, optional
+        For :func:`stretch`.
+    joint_blend : float
+        Weights for the motion figures (see :func:`.weights.joint_weights`); 0 = rigid.
+
+    Returns
+    -------
+    dict
+    """
+    tp = np.asarray(truth["points"], float)
+    exclude = None
+    if "surf_cut_point" in truth:
+        h = (tp - np.asarray(truth["surf_cut_point"], float)) @ np.asarray(
+            truth["surf_cut_normal"], float)
+        exclude = h < 0.5e-3
+    out = surface_error(mesh, tp, truth["normals"], exclude)
+    out["label_accuracy"] = label_accuracy(mesh, tp, truth["labels"])
+    out["topology"] = mesh_topology(mesh.faces, len(mesh.vertices))
+    out["motion"] = stretch(mesh, skeleton, poses)
+    if joint_blend:
+        out["motion_blended"] = stretch(mesh, skeleton, poses,
+                                        joint_weights(mesh, skeleton, joint_blend))
+        out["motion_blended"]["joint_blend"] = joint_blend
+    return out

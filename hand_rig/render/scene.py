@@ -1,0 +1,733 @@
+"""The render scene: built once per process, then only pose, camera, light and colours change.
+
+Scene contents: one hand_rig armature per side (``hand_rig.api.add_hand``, or the
+user's armature from ``--blend``), its skin, one skin material, a sun, a world whose
+camera-visible colour (the background) is independent of its ambient strength, and
+one camera. Skin: a mesh deformed by the armature (Armature modifier) — the user's, or
+until the sample-scan skin builder is available, *stand-in capsules*: one tapered
+cylinder per link with a vertex group of weight 1 (the paper's rigid per-link
+surfaces, §4.3), built here only for rendering.
+
+Passes (docs/pipelines.md):
+
+``image``  PNG (RGB 8 bit) of the configured engine.
+``depth``  multi-layer OpenEXR (32-bit float, uncompressed) with ``ViewLayer.Depth.Z``:
+           planar distance along the camera axis in metres (1e10 = background).
+``mask``   8-bit grey PNG: ``0`` background, ``k + 1`` for link ``k`` of ``LINK_NAMES``
+           (``carpus`` = 1 … ``little.distal`` = 20), rendered by a second, flat-colour
+           WORKBENCH pass without anti-aliasing.
+
+Depth is always rendered (it decides each keypoint's visibility); its file is kept
+only when asked for.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ..core.dataset.exr import read_exr
+from ..core.dataset.visibility import keypoint_tolerance, visibility
+from ..core.errors import HandRigError
+from ..core.fk import link_euler_deg
+from ..core.skeleton import LINK_NAMES, LINKS, Skeleton
+
+log = logging.getLogger(__name__)
+
+#: Name prefix of every datablock this module creates.
+PREFIX = "hand_rig_render"
+MASK_ATTRIBUTE = "hand_rig_link_id"
+DEPTH_CHANNEL = "ViewLayer.Depth.Z"
+BACKGROUND_DEPTH = 1e9
+#: Seconds spent in Blender's image encoders (``save_render``) since the last reset.
+ENCODE_S = [0.0]
+
+
+def engine_id(engine):
+    """Blender's id of an engine name (``EEVEE`` differs by version).
+
+    Parameters
+    ----------
+    engine : {"WORKBENCH", "CYCLES", "EEVEE"}
+
+    Returns
+    -------
+    str
+    """
+    if engine == "EEVEE":
+        return "BLENDER_EEVEE" if bpy.app.version >= (5, 0, 0) else "BLENDER_EEVEE_NEXT"
+    return {"WORKBENCH": "BLENDER_WORKBENCH", "CYCLES": "CYCLES"}[engine]
+
+
+def blender_version():
+    """Blender version string, e.g. ``"5.3.0"``."""
+    return ".".join(str(v) for v in bpy.app.version)
+
+
+def _srgb_to_linear(c):
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def mask_grey(link_index):
+    """Linear grey that the mask pass turns into the 8-bit value ``link_index + 1``."""
+    return float(_srgb_to_linear((link_index + 1) / 255.0))
+
+
+def _set_image_format(settings, kind):
+    """PNG RGB / PNG grey / multi-layer EXR on 4.2 … 5.x (5.0 added ``media_type``)."""
+    has_media = hasattr(settings, "media_type")
+    if kind == "exr":
+        if has_media:
+            settings.media_type = "MULTI_LAYER_IMAGE"
+        else:
+            settings.file_format = "OPEN_EXR_MULTILAYER"
+        settings.color_depth = "32"
+        settings.exr_codec = "NONE"
+        return
+    if kind == "exr16":
+        _set_image_format(settings, "exr")
+        settings.color_depth = "16"
+        return
+    if has_media:
+        settings.media_type = "IMAGE"
+    settings.file_format = "PNG"
+    settings.color_mode = "BW" if kind == "grey" else "RGB"
+    settings.color_depth = "8"
+    settings.compression = 15
+
+
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
+def _tmp_beside(path):
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
+                               dir=path.parent)
+    os.close(fd)
+    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; honour the umask like open()
+    return tmp
+
+
+def _scratch_dir():
+    """A RAM-backed folder for the internal depth file when there is one (Linux)."""
+    shm = Path("/dev/shm")
+    return str(shm) if shm.is_dir() and os.access(shm, os.W_OK) else None
+
+
+def save_render_atomic(scene, path, kind):
+    """Save the Render Result to ``path`` through a temporary file and a rename.
+
+    Parameters
+    ----------
+    scene : bpy.types.Scene
+    path : str or os.PathLike
+    kind : {"rgb", "grey", "exr", "exr16"}
+        ``exr16`` is the half-float EXR of the internal depth (visibility only).
+    """
+    _set_image_format(scene.render.image_settings, kind)
+    tmp = _tmp_beside(path)
+    try:
+        t0 = time.perf_counter()
+        try:
+            bpy.data.images["Render Result"].save_render(tmp, scene=scene)
+        except RuntimeError as exc:  # e.g. disk full, folder removed
+            raise HandRigError(f"Blender could not write the image: {str(exc).strip()}",
+                               where=str(path)) from None
+        ENCODE_S[0] += time.perf_counter() - t0
+        if not os.path.getsize(tmp):
+            raise HandRigError("Blender wrote an empty file (disk full?)", where=str(path))
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def sample_scans():
+    """Folder of the sample range scans (``samples/scans`` of a checkout), or None."""
+    d = Path(__file__).resolve().parents[2] / "samples" / "scans"
+    need = ("palmar.npz", "dorsal.npz", "skeleton.json")
+    return d if all((d / n).is_file() for n in need) else None
+
+
+def mirrored_placement(skeleton, side):
+    """A skeleton as it is (same side) or mirrored across the sagittal plane (x -> -x).
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    side : str
+        Wanted side.
+
+    Returns
+    -------
+    Skeleton
+    """
+    if skeleton.side == side:
+        return skeleton
+    flip = np.array([-1.0, 1.0, 1.0])
+    return Skeleton(side, skeleton.points * flip, skeleton.palm_normal * flip,
+                    skeleton.hand_length, skeleton.hand_breadth)
+
+
+def mirror_skin(skin_ob, arm_ob, skeleton):
+    """Mirror a skin mesh in x and bind it to the other side's armature.
+
+    Vertex groups ``*.R`` / ``*.L`` are renamed to ``skeleton``'s side, the face winding is
+    flipped so normals point outwards again, and the Armature modifier and parent become
+    ``arm_ob``.
+
+    Parameters
+    ----------
+    skin_ob : bpy.types.Object
+    arm_ob : bpy.types.Object
+    skeleton : Skeleton
+        Of ``arm_ob``.
+    """
+    from mathutils import Matrix
+
+    me = skin_ob.data
+    me.transform(Matrix.Diagonal((-1.0, 1.0, 1.0, 1.0)))
+    me.flip_normals()
+    suffix = "." + skeleton.side
+    for vg in skin_ob.vertex_groups:
+        if vg.name[-2:] in (".R", ".L"):
+            vg.name = vg.name[:-2] + suffix
+    for m in skin_ob.modifiers:
+        if m.type == "ARMATURE":
+            m.object = arm_ob
+    skin_ob.parent = arm_ob
+    skin_ob.matrix_parent_inverse = arm_ob.matrix_world.inverted()
+    skin_ob.name = f"{arm_ob.name}.skin"
+
+
+def find_hands(blend_path=None):
+    """hand_rig armatures of the current file (after opening ``blend_path``).
+
+    Parameters
+    ----------
+    blend_path : str or os.PathLike, optional
+        A .blend to open first.
+
+    Returns
+    -------
+    list of bpy.types.Object
+    """
+    from ..blender import props
+
+    if blend_path is not None:
+        p = Path(blend_path)
+        if not p.is_file():
+            raise HandRigError("no such .blend file", where=str(p))
+        try:
+            bpy.ops.wm.open_mainfile(filepath=str(p), load_ui=False)
+        except RuntimeError as exc:
+            raise HandRigError(f"cannot open: {str(exc).strip()}", where=str(p)) from None
+    hands = [ob for ob in bpy.data.objects if props.is_hand(ob)]
+    if blend_path is not None and not hands:
+        raise HandRigError("has no hand_rig armature (make one with Add > Armature > Hand "
+                           "Rig, or hand_rig.api.add_hand)", where=str(blend_path))
+    return hands
+
+
+def skins_of(arm_ob):
+    """Mesh objects deformed by (an Armature modifier on) ``arm_ob``."""
+    out = []
+    for ob in bpy.data.objects:
+        if ob.type != "MESH":
+            continue
+        if any(m.type == "ARMATURE" and m.object == arm_ob for m in ob.modifiers):
+            out.append(ob)
+    return out
+
+
+def _capsule_parts(skeleton, segments=12):
+    """Vertices, quads and link ids of the stand-in capsules in the armature's rest frame."""
+    verts, faces, link_of_face, groups = [], [], [], []
+    ang = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    ring = np.stack([np.cos(ang), np.zeros_like(ang), np.sin(ang)], axis=1)
+    for i, link in enumerate(LINKS):
+        rest = skeleton.rest[i]
+        length = float(skeleton.lengths[i])
+        r = 0.5 * skeleton.link_width(link.name)
+        flat = 0.55 if link.name == "carpus" else 0.85
+        radius = np.array([r, 1.0, r * flat])
+        # Rings along the link, overlapping the joints a little so no gap opens.
+        ys = np.array([-0.35 * r, 0.0, length, length + 0.35 * r]) if link.name != "carpus" \
+            else np.array([0.0, 0.3 * length, length, length + 0.2 * r])
+        scales = np.array([0.55, 1.0, 0.92, 0.5])
+        base = sum(len(v) for v in verts)
+        local = []
+        for y, s in zip(ys, scales):
+            local.append(ring * radius * s + np.array([0.0, y, 0.0]))
+        local = np.concatenate(local)
+        world = local @ rest[:3, :3].T + rest[:3, 3]
+        cap0, cap1 = len(world), len(world) + 1
+        world = np.vstack([world, rest[:3, 3] + rest[:3, 1] * ys[0],
+                           rest[:3, 3] + rest[:3, 1] * ys[-1]])
+        verts.append(world)
+        groups.append(np.full(len(world), i))
+        for a in range(len(ys) - 1):
+            for k in range(segments):
+                k1 = (k + 1) % segments
+                faces.append([base + a * segments + k, base + a * segments + k1,
+                              base + (a + 1) * segments + k1, base + (a + 1) * segments + k])
+                link_of_face.append(i)
+        last = (len(ys) - 1) * segments
+        for k in range(segments):
+            k1 = (k + 1) % segments
+            faces.append([base + k1, base + k, base + cap0, base + cap0])
+            faces.append([base + last + k, base + last + k1, base + cap1, base + cap1])
+            link_of_face += [i, i]
+    return np.concatenate(verts), np.array(faces), np.array(link_of_face), np.concatenate(groups)
+
+
+def build_standin_skin(arm_ob, skeleton, collection):
+    """Stand-in skin: one tapered capsule per link, rigidly bound to its bone.
+
+    Used only until the sample-scan skin builder (issue 5) is available; one mesh with
+    one vertex group (weight 1) per link and an Armature modifier, like the paper's
+    per-link surfaces.
+
+    Parameters
+    ----------
+    arm_ob : bpy.types.Object
+        A hand_rig armature.
+    skeleton : Skeleton
+    collection : bpy.types.Collection
+
+    Returns
+    -------
+    bpy.types.Object
+    """
+    verts, quads, _, vgroup = _capsule_parts(skeleton)
+    mesh = bpy.data.meshes.new(f"{PREFIX}_skin_{skeleton.side}")
+    # Triangles at the caps are quads with a repeated corner; emit them as triangles.
+    polys = [q if q[2] != q[3] else q[:3] for q in quads.tolist()]
+    loop_starts = np.cumsum([0] + [len(p) for p in polys[:-1]])
+    mesh.vertices.add(len(verts))
+    mesh.vertices.foreach_set("co", verts.astype(np.float32).ravel())
+    flat = [v for p in polys for v in p]
+    mesh.loops.add(len(flat))
+    mesh.loops.foreach_set("vertex_index", np.array(flat, dtype=np.int32))
+    mesh.polygons.add(len(polys))
+    mesh.polygons.foreach_set("loop_start", loop_starts.astype(np.int32))
+    mesh.update(calc_edges=True)
+    mesh.validate()
+    for p in mesh.polygons:
+        p.use_smooth = True
+    ob = bpy.data.objects.new(f"{PREFIX}_skin_{skeleton.side}", mesh)
+    collection.objects.link(ob)
+    ob.parent = arm_ob
+    for i, name in enumerate(skeleton.bone_names):
+        vg = ob.vertex_groups.new(name=name)
+        idx = np.flatnonzero(vgroup == i).tolist()
+        vg.add(idx, 1.0, "REPLACE")
+    mod = ob.modifiers.new("Armature", "ARMATURE")
+    mod.object = arm_ob
+    return ob
+
+
+def add_mask_attribute(skin_ob, skeleton):
+    """Per-corner grey colour = the link of the vertex's strongest group (mask pass).
+
+    Parameters
+    ----------
+    skin_ob : bpy.types.Object
+        A mesh with one vertex group per bone of ``skeleton`` (others are ignored).
+    skeleton : Skeleton
+    """
+    mesh = skin_ob.data
+    names = {n: i for i, n in enumerate(skeleton.bone_names)}
+    gmap = {vg.index: names[vg.name] for vg in skin_ob.vertex_groups if vg.name in names}
+    if not gmap:
+        raise HandRigError("skin mesh has no vertex group named after a hand bone (e.g. "
+                           f"{skeleton.bone_names[1]!r}): the mask cannot tell the links apart",
+                           where=skin_ob.name)
+    link = np.zeros(len(mesh.vertices), dtype=np.int64)
+    for v in mesh.vertices:
+        best, w = 0, -1.0
+        for g in v.groups:
+            if g.group in gmap and g.weight > w:
+                best, w = gmap[g.group], g.weight
+        link[v.index] = best
+    attr = mesh.color_attributes.get(MASK_ATTRIBUTE) or mesh.color_attributes.new(
+        MASK_ATTRIBUTE, "FLOAT_COLOR", "CORNER")
+    loops = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", loops)
+    greys = np.array([mask_grey(k) for k in range(len(LINK_NAMES))])[link[loops]]
+    col = np.repeat(greys[:, None], 4, axis=1)
+    col[:, 3] = 1.0
+    attr.data.foreach_set("color", col.astype(np.float32).ravel())
+    mesh.color_attributes.active_color = attr
+
+
+class RenderScene:
+    """The scene of a render process (create once; :meth:`render` per image).
+
+    Parameters
+    ----------
+    render : dict
+        Normalised render settings (resolution, engine, samples, passes, transparent).
+    sides : sequence of str
+        Hands to build (default scene); ignored with ``blend``.
+    blend : str or os.PathLike, optional
+        A .blend holding the user's hand_rig armature(s) (and skin).
+    model : PostureModel, optional
+        Posture model of the built hands (default scene).
+    use_scans : bool
+        Default scene: skin from the sample scans (``samples/scans``, on the armature
+        placed by its ``skeleton.json``); ``False``, or no samples, uses stand-in capsules.
+    """
+
+    def __init__(self, render, sides=("R",), blend=None, model=None, use_scans=True):
+        self.settings = dict(render)
+        self.passes = list(render["passes"])
+        hands = find_hands(blend) if blend is not None else []
+        if blend is None:
+            bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+        self.scene = bpy.context.scene
+        self.coll = self.scene.collection
+        self.hands = {}
+        self.skins = {}
+        self.skeletons = {}
+        if blend is not None:
+            from ..blender.live import rig_data
+
+            for ob in hands:
+                skel, _ = rig_data(ob)
+                self.hands.setdefault(skel.side, ob)
+                self.skeletons.setdefault(skel.side, skel)
+        else:
+            scan_skin = use_scans and sample_scans() is not None
+            for side in sides:
+                self.hands[side], self.skeletons[side] = self._add_hand(side, model, scan_skin)
+            if scan_skin:
+                self._scan_skins()
+        for side, ob in self.hands.items():
+            ob.data["hand_rig_live"] = False  # we pose it; the live solve must not
+            skins = skins_of(ob)
+            if not skins:
+                skins = [build_standin_skin(ob, self.skeletons[side], self.coll)]
+                log.info("%s: no skin mesh found; using stand-in capsules", ob.name)
+            for sk in skins:
+                add_mask_attribute(sk, self.skeletons[side])
+            self.skins[side] = skins
+        self._material()
+        self._world()
+        self._light()
+        self._camera()
+        self._configure()
+        self._tol = {s: keypoint_tolerance(k) for s, k in self.skeletons.items()}
+        self.n_rendered = 0
+        self._scratch = _scratch_dir()
+
+    # -- construction (once) ------------------------------------------------------------
+    def _add_hand(self, side, model, scan_skin):
+        from .. import api
+        from ..blender.live import rig_data
+
+        skeleton = None
+        if scan_skin:
+            skeleton = mirrored_placement(Skeleton.from_json(sample_scans() / "skeleton.json"),
+                                          side)
+        ob = api.add_hand(side=side, model=model, skeleton=skeleton, name=f"Hand.{side}",
+                          location=(0.0, 0.0, 0.0))
+        skel, _ = rig_data(ob)
+        return ob, skel
+
+    def _scan_skins(self):
+        """Skin of the sample scans on one hand (issue-5 builder), mirrored for the other."""
+        from ..blender import skin_ops
+
+        scans = sample_scans()
+        first = "R" if "R" in self.hands else "L"
+        ctx = bpy.context
+        cloud = skin_ops.import_scans(ctx, str(scans / "palmar.npz"), str(scans / "dorsal.npz"))
+        try:
+            if first == "R":
+                skin = skin_ops.build_skin_object(ctx, self.hands["R"], cloud)
+            else:  # the scans are of a right hand: build it on a temporary right armature
+                tmp, _ = self._add_hand("R", None, True)
+                skin = skin_ops.build_skin_object(ctx, tmp, cloud)
+        finally:
+            me = cloud.data
+            bpy.data.objects.remove(cloud)
+            bpy.data.meshes.remove(me)
+        if first == "L":
+            mirror_skin(skin, self.hands["L"], self.skeletons["L"])
+            arm = tmp.data
+            bpy.data.objects.remove(tmp)
+            bpy.data.armatures.remove(arm)
+        elif "L" in self.hands:
+            other = skin.copy()
+            other.data = skin.data.copy()
+            self.coll.objects.link(other)
+            mirror_skin(other, self.hands["L"], self.skeletons["L"])
+        log.info("skin from the sample scans: %d vertices", len(skin.data.vertices))
+
+    def _material(self):
+        mat = bpy.data.materials.new(f"{PREFIX}_skin")
+        if bpy.app.version < (5, 0, 0):  # node trees are always on from 5.0
+            mat.use_nodes = True
+        bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+        bsdf.inputs["Roughness"].default_value = 0.55
+        self.bsdf = bsdf
+        self.material = mat
+        for skins in self.skins.values():
+            for sk in skins:
+                if not sk.data.materials:
+                    sk.data.materials.append(mat)
+                else:
+                    for i in range(len(sk.data.materials)):
+                        sk.data.materials[i] = mat
+        self.set_skin((0.8, 0.6, 0.5))
+
+    def _world(self):
+        world = bpy.data.worlds.new(f"{PREFIX}_world")
+        if bpy.app.version < (5, 0, 0):
+            world.use_nodes = True
+        nt = world.node_tree
+        nt.nodes.clear()
+        out = nt.nodes.new("ShaderNodeOutputWorld")
+        path = nt.nodes.new("ShaderNodeLightPath")
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        amb = nt.nodes.new("ShaderNodeBackground")
+        bg = nt.nodes.new("ShaderNodeBackground")
+        nt.links.new(path.outputs["Is Camera Ray"], mix.inputs[0])
+        nt.links.new(amb.outputs[0], mix.inputs[1])
+        nt.links.new(bg.outputs[0], mix.inputs[2])
+        nt.links.new(mix.outputs[0], out.inputs["Surface"])
+        self.scene.world = world
+        self.world_amb, self.world_bg = amb, bg
+        self.set_background((0.2, 0.2, 0.2), 0.3)
+
+    def _light(self):
+        data = bpy.data.lights.new(f"{PREFIX}_sun", "SUN")
+        data.angle = math.radians(5.0)
+        self.sun = bpy.data.objects.new(f"{PREFIX}_sun", data)
+        self.coll.objects.link(self.sun)
+
+    def _camera(self):
+        data = bpy.data.cameras.new(f"{PREFIX}_camera")
+        data.sensor_fit = "AUTO"
+        data.clip_start = 0.005
+        data.clip_end = 100.0
+        self.camera = bpy.data.objects.new(f"{PREFIX}_camera", data)
+        self.coll.objects.link(self.camera)
+        self.scene.camera = self.camera
+
+    def _configure(self):
+        sc, r = self.scene, self.scene.render
+        w, h = self.settings["resolution"]
+        r.resolution_x, r.resolution_y, r.resolution_percentage = w, h, 100
+        r.pixel_aspect_x = r.pixel_aspect_y = 1.0
+        r.engine = engine_id(self.settings["engine"])
+        r.film_transparent = self.settings["transparent"]
+        r.use_file_extension = False
+        r.dither_intensity = 0.0
+        for attr in dir(r):  # no dates or render times in the files (reproducible bytes)
+            if attr.startswith("use_stamp"):
+                try:
+                    setattr(r, attr, False)
+                except (AttributeError, TypeError):
+                    pass
+        sc.view_settings.view_transform = "Standard"
+        sc.view_settings.look = "None"
+        sc.view_settings.exposure = 0.0
+        sc.view_settings.gamma = 1.0
+        self.scene.view_layers[0].use_pass_z = True
+        if self.settings["engine"] == "CYCLES":
+            sc.cycles.device = "CPU"
+            sc.cycles.samples = self.settings["samples"]
+            sc.cycles.use_denoising = False
+            sc.cycles.use_adaptive_sampling = False
+            sc.cycles.seed = 0
+            sc.cycles.max_bounces = 4
+        elif self.settings["engine"] == "EEVEE":
+            eevee = sc.eevee
+            if hasattr(eevee, "taa_render_samples"):
+                eevee.taa_render_samples = self.settings["samples"]
+        disp = sc.display
+        disp.shading.light = "STUDIO"
+        disp.shading.color_type = "MATERIAL"
+        disp.render_aa = "8"
+
+    # -- per image -------------------------------------------------------------------------
+    def set_skin(self, rgb):
+        """Skin albedo (linear RGB in 0..1)."""
+        col = (float(rgb[0]), float(rgb[1]), float(rgb[2]), 1.0)
+        self.bsdf.inputs["Base Color"].default_value = col
+        self.material.diffuse_color = col
+
+    def set_background(self, rgb, ambient):
+        """Background seen by the camera (RGB) and ambient light strength."""
+        self.world_bg.inputs["Color"].default_value = (*map(float, rgb), 1.0)
+        self.world_bg.inputs["Strength"].default_value = 1.0
+        self.world_amb.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+        self.world_amb.inputs["Strength"].default_value = float(ambient)
+        self.scene.world.color = tuple(float(c) for c in rgb)  # WORKBENCH background
+        self._bg = tuple(float(c) for c in rgb)
+
+    def set_light(self, matrix_world, strength):
+        """Sun orientation (its -Z points at the hand) and strength."""
+        from mathutils import Matrix
+
+        self.sun.matrix_world = Matrix(np.asarray(matrix_world).tolist())
+        self.sun.data.energy = float(strength)
+
+    def set_camera(self, camera):
+        """Camera matrix, lens and sensor from a core :class:`Camera`."""
+        from mathutils import Matrix
+
+        self.camera.matrix_world = Matrix(np.asarray(camera.matrix_world).tolist())
+        self.camera.data.lens = camera.lens_mm
+        self.camera.data.sensor_width = camera.sensor_mm
+        self.camera.data.sensor_height = camera.sensor_mm
+
+    def pose(self, side, pose, scale=None):
+        """Show the hand of ``side`` (hide the others) in a 31-DOF pose.
+
+        Parameters
+        ----------
+        side : str
+        pose : array_like
+            Shape ``(31,)`` (``POSE_DOF_NAMES``).
+        scale : float, optional
+            Place the hand's object at the world origin, unrotated, with this uniform
+            scale (datasets: keypoints are then ``scale * FK``); ``None`` keeps the
+            object's transform (sequences: keypoints use :meth:`object_matrix`).
+        """
+        if side not in self.hands:
+            raise HandRigError(f"no {side} hand in the scene (have "
+                               f"{', '.join(sorted(self.hands))})", where="side")
+        for s, ob in self.hands.items():
+            show = s == side
+            ob.hide_render = not show
+            for sk in self.skins[s]:
+                sk.hide_render = not show
+        ob = self.hands[side]
+        skel = self.skeletons[side]
+        p = np.asarray(pose, dtype=np.float64)
+        eul = np.radians(link_euler_deg(skel, p[6:]))
+        eul[0] = np.radians(p[3:6])
+        loc = np.zeros((len(LINKS), 3))
+        loc[0] = p[:3]
+        names = skel.bone_names
+        bones = ob.pose.bones
+        if [b.name for b in bones] == list(names):
+            bones.foreach_set("rotation_euler", eul.astype(np.float32).ravel())
+            bones.foreach_set("location", loc.astype(np.float32).ravel())
+        else:
+            for i, n in enumerate(names):
+                bones[n].rotation_euler = eul[i]
+                bones[n].location = loc[i]
+        if scale is not None:
+            from mathutils import Matrix
+
+            ob.matrix_world = Matrix.Diagonal((scale, scale, scale, 1.0))
+        ob.update_tag()
+        self._side = side
+
+    def object_matrix(self, side):
+        """World matrix of a hand's armature object, shape ``(4, 4)``."""
+        self.scene.view_layers[0].update()
+        return np.array(self.hands[side].matrix_world, dtype=np.float64)
+
+    def render(self, paths, keypoints_world, camera, scale=1.0):
+        """Render the passes of the current state; return keypoint visibility.
+
+        Parameters
+        ----------
+        paths : dict
+            Pass name -> destination file (written atomically).
+        keypoints_world : numpy.ndarray
+            Shape ``(21, 3)``.
+        camera : Camera
+            The camera set with :meth:`set_camera`.
+        scale : float
+            Hand scale (for the visibility tolerance).
+
+        Returns
+        -------
+        dict
+            ``visible`` (21 bools), ``blender_version``, ``engine``, ``engine_s`` and
+            ``encode_s`` (seconds inside Blender's render calls and image encoders).
+        """
+        sc = self.scene
+        ENCODE_S[0] = 0.0
+        t0 = time.perf_counter()
+        bpy.ops.render.render(write_still=False)
+        engine_s = time.perf_counter() - t0
+        if "image" in paths:
+            save_render_atomic(sc, paths["image"], "rgb")
+        depth_path = paths.get("depth")
+        keep = depth_path is not None
+        if not keep:
+            fd, depth_path = tempfile.mkstemp(prefix=".hand_rig_depth.", suffix=".exr",
+                                              dir=self._scratch)
+            os.close(fd)
+        try:
+            save_render_atomic(sc, depth_path, "exr" if keep else "exr16")
+            depth = read_exr(depth_path, (DEPTH_CHANNEL,))[DEPTH_CHANNEL]
+        finally:
+            if not keep:
+                try:
+                    os.unlink(depth_path)
+                except OSError:
+                    pass
+        uv, xyz = camera.project(keypoints_world)
+        vis = visibility(xyz, uv, depth, self._tol[self._side] * scale)
+        if "mask" in paths:
+            engine_s += self._render_mask(paths["mask"])
+        self.n_rendered += 1
+        return {"visible": vis.tolist(), "blender_version": blender_version(),
+                "engine": self.settings["engine"], "engine_s": engine_s,
+                "encode_s": ENCODE_S[0]}
+
+    def _render_mask(self, path):
+        sc = self.scene
+        r, disp = sc.render, sc.display
+        saved = (r.engine, disp.shading.light, disp.shading.color_type, disp.render_aa,
+                 r.film_transparent, tuple(sc.world.color))
+        try:
+            r.engine = "BLENDER_WORKBENCH"
+            disp.shading.light = "FLAT"
+            disp.shading.color_type = "VERTEX"
+            disp.render_aa = "OFF"
+            r.film_transparent = False
+            sc.world.color = (0.0, 0.0, 0.0)
+            t0 = time.perf_counter()
+            bpy.ops.render.render(write_still=False)
+            engine_s = time.perf_counter() - t0
+            save_render_atomic(sc, path, "grey")
+            return engine_s
+        finally:
+            (r.engine, disp.shading.light, disp.shading.color_type, disp.render_aa,
+             r.film_transparent, sc.world.color) = saved
+
+    def purge(self):
+        """Remove orphan datablocks (nothing should accumulate; this makes sure).
+
+        Returns
+        -------
+        int
+            Number of datablocks removed.
+        """
+        n = bpy.data.orphans_purge(do_local_ids=True, do_linked_ids=True, do_recursive=True)
+        return int(n or 0)
+
+
+__all__ = ["RenderScene", "engine_id", "visibility", "keypoint_tolerance",
+           "mask_grey", "find_hands", "skins_of"]

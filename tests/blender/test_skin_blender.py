@@ -1,0 +1,205 @@
+"""Skin from range scans in real Blender: import, build on a hand armature, deform."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hand_rig.core.errors import HandRigError
+from hand_rig.core.fk import link_euler_deg
+from hand_rig.core.skeleton import LINK_NAMES, Skeleton
+from hand_rig.core.skin.pipeline import build_skin
+from hand_rig.core.skin.quality import deform, named_poses
+
+pytestmark = pytest.mark.blender
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = ROOT / "samples" / "scans"
+
+
+@pytest.fixture(scope="module")
+def hr(bpy_module):
+    import hand_rig
+
+    hand_rig.register()
+    yield hand_rig
+    hand_rig.unregister()
+
+
+@pytest.fixture
+def scene(bpy_module, hr):
+    bpy_module.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    return bpy_module.context.scene
+
+
+@pytest.fixture(scope="module")
+def placement():
+    return Skeleton.from_json(SAMPLE / "skeleton.json")
+
+
+def _hand(placement):
+    from hand_rig import api
+
+    return api.add_hand(skeleton=placement)
+
+
+def _names(bpy):
+    return sorted(o.name for o in bpy.data.objects), sorted(m.name for m in bpy.data.meshes)
+
+
+def test_import_menu_and_operator(bpy_module, scene):
+    bpy = bpy_module
+    assert "hand_rig.import_scans" in dir(bpy.ops.hand_rig) or hasattr(bpy.ops.hand_rig,
+                                                                        "import_scans")
+    rc = bpy.ops.hand_rig.import_scans(filepath=str(SAMPLE / "palmar.npz"))
+    assert rc == {"FINISHED"}
+    ob = bpy.context.object
+    assert ob.name == "HandScans" and ob.type == "MESH"
+    info = json.loads(ob["hand_rig_scans"])
+    assert info["dorsal"].endswith("dorsal.npz") and len(info["residuals_mm"]) == 9
+    ref = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", SAMPLE / "skeleton.json")
+    co = np.empty(len(ob.data.vertices) * 3, np.float32)
+    ob.data.vertices.foreach_get("co", co)
+    assert np.allclose(co.reshape(-1, 3), ref.cloud, atol=1e-6)
+
+
+def test_build_skin_on_armature(bpy_module, scene, placement):
+    bpy = bpy_module
+    bpy.ops.hand_rig.import_scans(filepath=str(SAMPLE / "palmar.npz"))
+    arm = _hand(placement)
+    bpy.context.view_layer.objects.active = arm
+    rc = bpy.ops.hand_rig.build_skin(use_subsurf=True)
+    assert rc == {"FINISHED"}
+    skin = bpy.data.objects[f"{arm.name}.skin"]
+    ref = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", placement).mesh
+    me = skin.data
+    assert len(me.vertices) == len(ref.vertices) and len(me.polygons) == len(ref.faces)
+    # One vertex group per bone, weight 1.0, the labels of the core mesh.
+    assert [g.name for g in skin.vertex_groups] == list(placement.bone_names)
+    for v in list(me.vertices)[::97]:
+        assert len(v.groups) == 1 and v.groups[0].weight == 1.0
+        assert skin.vertex_groups[v.groups[0].group].name == placement.bone_names[
+            ref.labels[v.index]]
+    mods = [m.type for m in skin.modifiers]
+    assert mods == ["ARMATURE", "SUBSURF"]
+    assert skin.modifiers[0].object == arm and skin.modifiers[0].use_deform_preserve_volume
+    assert skin.parent == arm
+
+
+def test_skin_follows_the_pose_as_the_core(bpy_module, scene, placement):
+    """Pose the armature (fist): Blender's deformed skin equals the core's rigid skinning."""
+    bpy = bpy_module
+    bpy.ops.hand_rig.import_scans(filepath=str(SAMPLE / "palmar.npz"))
+    arm = _hand(placement)
+    arm.data["hand_rig_live"] = False
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.hand_rig.build_skin(use_preserve_volume=False)
+    skin = bpy.data.objects[f"{arm.name}.skin"]
+    fist = named_poses()["fist"]
+    eul = np.radians(link_euler_deg(placement, fist))
+    for li, name in enumerate(placement.bone_names):
+        pb = arm.pose.bones[name]
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = eul[li]
+    bpy.context.view_layer.update()
+    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = ev.to_mesh()
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    ev.to_mesh_clear()
+    ref = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", placement).mesh
+    # The skin's own rest vertices and labels (cut with the armature as the placement;
+    # float32 bones may flip the label of a vertex on a boundary).
+    rest = np.empty(len(skin.data.vertices) * 3, np.float32)
+    skin.data.vertices.foreach_get("co", rest)
+    rest = rest.reshape(-1, 3).astype(np.float64)
+    labels = np.empty(len(rest), np.int32)
+    skin.data.attributes["hand_rig_link"].data.foreach_get("value", labels)
+    assert np.mean(labels == ref.labels) > 0.995
+    # What the Armature modifier must do with weight-1.0 groups: each vertex moves with
+    # its bone's pose matrix (armature space) relative to its rest matrix ...
+    mats = np.array([np.array(arm.pose.bones[n].matrix) @ np.linalg.inv(
+        np.array(arm.data.bones[n].matrix_local)) for n in placement.bone_names])
+    m = mats[labels]
+    want = np.einsum("vij,vj->vi", m[:, :3, :3], rest) + m[:, :3, 3]
+    assert np.max(np.linalg.norm(co.reshape(-1, 3) - want, axis=1)) < 2e-5
+    # ... which is the core's rigid skinning (core FK) for the finger links.
+    core = deform(ref, placement, fist)
+    same = labels == ref.labels
+    assert np.max(np.linalg.norm(core[same] - want[same], axis=1)) < 2e-5
+    tip = ref.labels == LINK_NAMES.index("index.distal")
+    assert np.min(np.linalg.norm(want[tip] - ref.vertices[tip], axis=1)) > 0.03
+
+
+def test_moved_armature_is_the_placement(bpy_module, scene, placement):
+    """The armature is the skeleton placement: moving it moves where the skin is cut."""
+    from hand_rig.blender.skin_ops import placement_from_armature
+
+    arm = _hand(placement)
+    got = placement_from_armature(arm)
+    assert np.allclose(got.points, placement.points, atol=1e-6)
+    arm.location = (0.3, 0.0, 0.0)
+    bpy_module.context.view_layer.update()
+    got = placement_from_armature(arm)
+    assert np.allclose(got.points, placement.points + [0.3, 0, 0], atol=1e-6)
+
+
+def test_errors_leave_nothing_behind(bpy_module, scene, placement, tmp_path):
+    """Operators report the error (bpy.ops raises it headless) and add nothing."""
+    bpy = bpy_module
+    before = _names(bpy)
+    with pytest.raises(RuntimeError, match="palmar and dorsal files swapped"):
+        bpy.ops.hand_rig.import_scans(filepath=str(SAMPLE / "dorsal.npz"),
+                                      dorsal_path=str(SAMPLE / "palmar.npz"))
+    assert _names(bpy) == before
+    bad = tmp_path / "palmar.npz"
+    bad.write_bytes(b"PK\x03\x04junk")
+    with pytest.raises(RuntimeError, match="palmar.npz: corrupt or truncated NPZ"):
+        bpy.ops.hand_rig.import_scans(filepath=str(bad))
+    assert _names(bpy) == before
+    # Build with the armature moved away from the scan: refused, no skin object.
+    bpy.ops.hand_rig.import_scans(filepath=str(SAMPLE / "palmar.npz"))
+    arm = _hand(placement)
+    arm.location = (0.5, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    mid = _names(bpy)
+    bpy.context.view_layer.objects.active = arm
+    with pytest.raises(RuntimeError, match="outside the scan"):
+        bpy.ops.hand_rig.build_skin()
+    assert _names(bpy) == mid
+
+
+def test_build_without_scans_is_an_error(bpy_module, scene, placement):
+    from hand_rig.blender.skin_ops import build_skin_object
+
+    arm = _hand(placement)
+    with pytest.raises(HandRigError, match="no imported hand range scans"):
+        build_skin_object(bpy_module.context, arm, arm)
+    with pytest.raises(HandRigError, match="select a hand_rig armature"):
+        build_skin_object(bpy_module.context, None, arm)
+
+
+def test_joint_blend_weights(bpy_module, scene, placement):
+    """The optional joint blend writes two weighted groups per vertex near moving joints."""
+    from hand_rig.blender.skin_ops import build_skin_object, import_scans
+    from hand_rig.core.skin.weights import joint_weights
+
+    bpy = bpy_module
+    scans = import_scans(bpy.context, str(SAMPLE / "palmar.npz"))
+    arm = _hand(placement)
+    skin = build_skin_object(bpy.context, arm, scans, joint_blend=1.0)
+    labels = np.empty(len(skin.data.vertices), np.int32)
+    skin.data.attributes["hand_rig_link"].data.foreach_get("value", labels)
+    names = list(placement.bone_names)
+    two = 0
+    for v in skin.data.vertices:
+        w = {skin.vertex_groups[g.group].name: g.weight for g in v.groups}
+        assert sum(w.values()) == pytest.approx(1.0, abs=1e-6)
+        assert names[labels[v.index]] in w
+        two += len(w) == 2
+    assert two > 100
+    assert "hand_rig_skin" in skin
+    links, w = joint_weights(build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz",
+                                        placement).mesh, placement, 1.0)
+    assert two == pytest.approx(int(np.sum(w[:, 1] > 0)), rel=0.02)

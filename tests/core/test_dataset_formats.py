@@ -1,0 +1,283 @@
+"""Sequence format and interpolation, cameras, visibility, exporters, EXR reader, progress."""
+
+import io
+import json
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from hand_rig.core import PostureModel, Skeleton, keypoints
+from hand_rig.core.dataset import export, generate, parse_config
+from hand_rig.core.dataset.camera import Camera, framing_distance, look_at, sphere_direction
+from hand_rig.core.dataset.exr import read_exr
+from hand_rig.core.dataset.progress import Progress, rss_mb
+from hand_rig.core.dataset.sequence import load_sequence, parse_sequence
+from hand_rig.core.dataset.visibility import keypoint_tolerance, visibility
+from hand_rig.core.errors import HandRigError
+from hand_rig.core.skeleton import DOF_NAMES
+
+BASE = {"format": "hand_rig.sequence", "version": 1}
+
+
+def seq(**kw):
+    return parse_sequence({**BASE, **kw})
+
+
+# -- sequences -------------------------------------------------------------------------------
+def test_linear_keys_interpolate_and_hold_the_ends():
+    s = seq(frames=[0, 12], keys=[{"frame": 2, "angles_deg": {"middle.mcp.flex": 10}},
+                                  {"frame": 6, "angles_deg": {"middle.mcp.flex": 50}}])
+    v = s.pins["middle.mcp.flex"]
+    assert s.frames.tolist() == list(range(13))
+    assert v[0] == 10 and v[2] == 10 and v[4] == 30 and v[6] == 50 and v[12] == 50
+    assert list(s.pins) == ["middle.mcp.flex"]  # only keyed DOFs are given
+
+
+def test_smooth_keys_ease_in_and_out():
+    s = seq(interpolation="smooth", keys=[{"frame": 0, "torques": {"index.mcp.flex": 0}},
+                                          {"frame": 10, "torques": {"index.mcp.flex": 100}}])
+    t = s.torques[:, DOF_NAMES.index("index.mcp.flex")]
+    assert t[0] == 0 and t[10] == 100 and t[5] == pytest.approx(50)
+    assert t[1] == pytest.approx(100 * (0.1 ** 2 * (3 - 0.2)))  # smoothstep
+    assert t[1] < 10 and t[9] > 90
+
+
+def test_fig16_sample_solves_with_only_thumb_and_middle_given():
+    s = load_sequence("samples/sequences/fig16_thumb_middle.json")
+    assert sorted({n.split(".")[0] for n in s.pins}) == ["middle", "thumb"]
+    poses, warnings = s.solve(PostureModel.default())
+    assert poses.shape == (24, 31) and warnings == []
+    mid = poses[11, 6:]
+    # The keyed middle finger closes and drags its neighbours (inner forces), which
+    # were not keyed at all.
+    a = dict(zip(DOF_NAMES, mid))
+    assert a["middle.mcp.flex"] == pytest.approx(80.0, abs=1e-6)
+    rest = dict(zip(DOF_NAMES, poses[0, 6:]))
+    assert a["ring.mcp.flex"] > rest["ring.mcp.flex"] + 20
+    assert a["index.mcp.flex"] > rest["index.mcp.flex"] + 10
+    assert np.allclose(poses[0], poses[-1])  # the sequence returns to its start
+
+
+def test_wrist_keys_are_interpolated():
+    s = seq(keys=[{"frame": 1, "wrist": {"location_m": [0, 0, 0], "rotation_deg": [0, 0, 0]}},
+                  {"frame": 3, "wrist": {"location_m": [0.1, 0, 0], "rotation_deg": [0, 0, 90]}}])
+    assert s.wrist[1].tolist() == [0.05, 0, 0, 0, 0, 45]
+
+
+@pytest.mark.parametrize("doc, msg", [
+    ({"keys": [{"frame": 1, "angles_deg": {"index.mcp.twist": 3}}]},
+     r"keys\[0\]\.angles_deg: unknown DOF 'index\.mcp\.twist'"),
+    ({"keys": [{"frame": 1, "angles_deg": {"index.mcp.flex": "10"}}]},
+     r"keys\[0\]\.angles_deg\.index\.mcp\.flex: expected a number; got '10'"),
+    ({"keys": [{"frame": 1.5}]}, r"keys\[0\]\.frame: expected an integer"),
+    ({"keys": [{"angles_deg": {}}]}, r"keys\[0\]\.frame: missing frame number"),
+    ({"keys": [{"frame": 1}, {"frame": 1}]}, r"keys: frame 1 is keyed twice"),
+    ({"keys": []}, r"keys: expected a non-empty list"),
+    ({"keys": [{"frame": 1}], "render": {"resolution": [-64, 64]}},
+     r"render\.resolution\[0\]: must be between 1 and 16384; got -64"),
+    ({"keys": [{"frame": 1}], "render": {"engine": "OPENGL"}},
+     r"render\.engine: unknown engine 'OPENGL'; expected one of WORKBENCH, CYCLES, EEVEE"),
+    ({"keys": [{"frame": 1}], "render": {"resolution": "64x64"}},
+     r"render\.resolution: expected \[width, height\]"),
+    ({"keys": [{"frame": 1}], "cameras": [{"lens_mm": -5}]},
+     r"cameras\[0\]\.lens_mm: must be between 1 and 5000"),
+    ({"keys": [{"frame": 1}], "cameras": [{"location_m": [0, 0, 1], "azimuth_deg": 3}]},
+     r"cameras\[0\]\.azimuth_deg: give either location_m or"),
+    ({"keys": [{"frame": 1}], "cameras": [{"name": "a"}, {"name": "a"}]},
+     r"cameras: camera names must be unique"),
+    ({"keys": [{"frame": 1, "angles_deg": {"index.pip.flex": 3},
+                "torques": {"index.pip.flex": 3}}]}, r"not both"),
+    ({"keys": [{"frame": 1, "wrist": {"location_m": [0, 0]}}]},
+     r"keys\[0\]\.wrist\.location_m: expected a list of 3 numbers"),
+    ({"keys": [{"frame": 1}], "hand": {"side": "right"}}, r"hand\.side: expected 'R' or 'L'"),
+    ({"keys": [{"frame": 1}], "fram": 3}, r"sequence: unknown field 'fram'"),
+])
+def test_bad_sequences(doc, msg):
+    with pytest.raises(HandRigError, match=msg):
+        seq(**doc)
+
+
+def test_bad_sequence_header_and_file(tmp_path):
+    with pytest.raises(HandRigError, match=r"format: must be 'hand_rig\.sequence'"):
+        parse_sequence({"version": 1, "keys": [{"frame": 1}]})
+    with pytest.raises(HandRigError, match=r"version: unsupported version 2"):
+        parse_sequence({"format": "hand_rig.sequence", "version": 2, "keys": [{"frame": 1}]})
+    p = tmp_path / "s.json"
+    p.write_text('{"format": "hand_rig.sequence", "version": 1, "keys": [{"frame": true}]}')
+    with pytest.raises(HandRigError, match=r"s\.json: keys\[0\]\.frame: expected an integer"):
+        load_sequence(p)
+    p.write_text("{nope")
+    with pytest.raises(HandRigError, match=r"s\.json: not valid JSON"):
+        load_sequence(p)
+
+
+# -- cameras ---------------------------------------------------------------------------------
+def test_camera_intrinsics_extrinsics_and_projection():
+    m = look_at([0.0, 0.1, 0.5], [0.0, 0.1, 0.0])
+    cam = Camera(m, 50.0, 36.0, 64, 48)
+    f = 50.0 / 36.0 * 64
+    assert np.allclose(cam.K, [[f, 0, 32], [0, f, 24], [0, 0, 1]])
+    # The target projects to the image centre at depth 0.5; +Y (distal) is up, so
+    # a point above it has a smaller v; +X is to the right.
+    uv, xyz = cam.project(np.array([[0.0, 0.1, 0.0], [0.0, 0.15, 0.0], [0.05, 0.1, 0.0]]))
+    assert np.allclose(uv[0], [32, 24]) and np.allclose(xyz[0], [0, 0, 0.5])
+    assert uv[1, 1] < 24 and uv[2, 0] > 32
+    assert np.allclose(uv[1], [32, 24 - f * 0.05 / 0.5])
+    # Extrinsics invert the Blender camera matrix (with the OpenCV axis flip).
+    e = cam.extrinsics
+    assert np.allclose(e @ m, np.diag([1.0, -1.0, -1.0, 1.0]))
+    # Behind the camera: no pixel.
+    uv, _ = cam.project(np.array([[0.0, 0.1, 1.0]]))
+    assert np.isnan(uv).all()
+
+
+def test_sphere_direction_and_framing():
+    assert np.allclose(sphere_direction(0, 0), [0, 0, 1])  # palm side
+    assert np.allclose(sphere_direction(90, 0), [1, 0, 0])
+    assert np.allclose(sphere_direction(0, 90), [0, 1, 0])
+    d = framing_distance(0.1, 50, 36, 100, 100, margin=1.0)
+    assert math.degrees(math.asin(0.1 / d)) == pytest.approx(math.degrees(math.atan(18 / 50)))
+
+
+def test_look_at_handles_a_view_along_up():
+    m = look_at([0, 1, 0], [0, 0, 0])  # looking straight down -Y, with up = +Y
+    assert np.allclose(m[:3, 2], [0, 1, 0]) and np.isclose(np.linalg.det(m[:3, :3]), 1.0)
+    with pytest.raises(HandRigError, match="camera location and target coincide"):
+        look_at([0, 0, 0], [0, 0, 0])
+
+
+# -- visibility ------------------------------------------------------------------------------
+def test_visibility_against_a_depth_map():
+    depth = np.full((10, 10), 1e10, dtype=np.float32)
+    depth[:, :5] = 1.0  # a surface at depth 1 covers the left half
+    xyz = np.array([[0, 0, 1.005], [0, 0, 1.5], [0, 0, 1.5], [0, 0, 1.0], [0, 0, -1]])
+    uv = np.array([[2.5, 5], [2.5, 5], [7.5, 5], [12.0, 5], [5, 5]])
+    vis = visibility(xyz, uv, depth, np.full(5, 0.01))
+    # inside the flesh, occluded, in the open, outside the image, behind the camera
+    assert vis.tolist() == [True, False, True, False, False]
+
+
+def test_keypoint_tolerance_is_the_link_width():
+    sk = Skeleton.default()
+    tol = keypoint_tolerance(sk, scale=2.0)
+    assert tol.shape == (21,)
+    assert tol[8] == pytest.approx(2 * sk.link_width("index.distal"))
+
+
+# -- exporters -------------------------------------------------------------------------------
+def test_freihand_and_coco_exports(tmp_path):
+    cfg = parse_config({"render": {"resolution": [64, 64]}})
+    generate(tmp_path / "d", count=3, seed=2, config=cfg)
+    anns = export.iter_annotations(tmp_path / "d")
+    assert [i for i, _ in anns] == [0, 1, 2]
+    n = export.freihand(anns, tmp_path / "fh")
+    assert n == 3
+    K = np.array(json.loads((tmp_path / "fh/K.json").read_text()))
+    xyz = np.array(json.loads((tmp_path / "fh/xyz.json").read_text()))
+    uv = np.array(json.loads((tmp_path / "fh/uv.json").read_text()))
+    proj = np.einsum("nij,nkj->nki", K, xyz)
+    assert np.allclose(proj[..., :2] / proj[..., 2:], uv, atol=1e-3)  # FreiHAND's uv = K xyz/z
+    export.coco(anns, tmp_path / "coco.json")
+    doc = json.loads((tmp_path / "coco.json").read_text())
+    cat = doc["categories"][0]
+    assert cat["keypoints"][:2] == ["wrist", "thumb.tm"] and len(cat["keypoints"]) == 21
+    assert [1, 2] in cat["skeleton"] and len(cat["skeleton"]) == 20
+    a = doc["annotations"][0]
+    assert len(a["keypoints"]) == 63 and set(a["keypoints"][2::3]) <= {0, 1, 2}
+    assert a["keypoints"][0:2] == [round(v, 2) for v in anns[0][1]["keypoints_px"][0]]
+    x, y, w, h = a["bbox"]
+    assert w > 0 and h > 0 and x >= 0 and x + w <= 64.01
+
+
+def test_rhd_order_is_tip_to_base():
+    order = export.ORDERS["rhd"]
+    assert order[:5] == [0, 4, 3, 2, 1] and sorted(order) == list(range(21))
+    with pytest.raises(HandRigError, match="order: unknown keypoint order 'mano'"):
+        export.coco([], "x.json", order="mano")
+
+
+def test_export_of_a_non_dataset_directory(tmp_path):
+    with pytest.raises(HandRigError, match=r"not a hand_rig dataset directory"):
+        export.iter_annotations(tmp_path)
+
+
+# -- EXR reader ------------------------------------------------------------------------------
+def _exr(width, height, channels, multipart=False):
+    """A minimal uncompressed scanline EXR in memory (float channels)."""
+    def attr(name, typ, data):
+        return name.encode() + b"\0" + typ.encode() + b"\0" + struct.pack("<i", len(data)) + data
+    names = sorted(channels)
+    chl = b"".join(n.encode() + b"\0" + struct.pack("<iB3sii", 2, 0, b"\0\0\0", 1, 1)
+                   for n in names) + b"\0"
+    hdr = (attr("channels", "chlist", chl) + attr("compression", "compression", b"\0")
+           + attr("dataWindow", "box2i", struct.pack("<iiii", 0, 0, width - 1, height - 1)))
+    if multipart:
+        hdr += attr("name", "string", b"p") + attr("type", "string", b"scanlineimage")
+    version = 2 | (0x1000 if multipart else 0)
+    head = struct.pack("<ii", 20000630, version) + hdr + b"\0" + (b"\0" if multipart else b"")
+    table_at = len(head)
+    pos = table_at + 8 * height
+    rows, offsets = b"", []
+    for y in range(height):
+        data = b"".join(np.asarray(channels[n][y], "<f4").tobytes() for n in names)
+        pre = (struct.pack("<i", 0) if multipart else b"") + struct.pack("<ii", y, len(data))
+        offsets.append(pos + len(rows))
+        rows += pre + data
+    return head + struct.pack(f"<{height}Q", *offsets) + rows
+
+
+@pytest.mark.parametrize("multipart", [False, True])
+def test_exr_reader(tmp_path, multipart):
+    z = np.arange(12, dtype=np.float32).reshape(3, 4)
+    p = tmp_path / "d.exr"
+    p.write_bytes(_exr(4, 3, {"ViewLayer.Depth.Z": z, "A": z * 2}, multipart))
+    out = read_exr(p)
+    assert np.array_equal(out["ViewLayer.Depth.Z"], z) and np.array_equal(out["A"], 2 * z)
+    assert list(read_exr(p, ("A",))) == ["A"]
+
+
+def test_exr_reader_errors(tmp_path):
+    p = tmp_path / "x.exr"
+    p.write_bytes(b"PNG....")
+    with pytest.raises(HandRigError, match=r"x\.exr: not an OpenEXR file"):
+        read_exr(p)
+    good = _exr(2, 2, {"Z": np.zeros((2, 2))})
+    p.write_bytes(good[:-6])
+    with pytest.raises(HandRigError, match="truncated"):
+        read_exr(p)
+    with pytest.raises(HandRigError, match="cannot read file"):
+        read_exr(tmp_path / "missing.exr")
+
+
+# -- progress --------------------------------------------------------------------------------
+def test_progress_lines_have_rate_and_eta():
+    buf = io.StringIO()
+    bar = Progress(4, buf, label="render", interval_s=0.0)
+    for _ in range(4):
+        bar.update(1, extra="RSS 1 MB")
+    bar.close()
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 4  # one per update on a non-terminal, no duplicate at close
+    assert lines[1].startswith("render [############------------] 2/4 ")
+    assert "/s ETA " in lines[1] and lines[-1].endswith("RSS 1 MB")
+    assert rss_mb() > 1.0
+
+
+def test_keypoints_of_the_sampler_match_fk():
+    from hand_rig.core.dataset.sampler import Sampler
+
+    s = Sampler(parse_config({}), PostureModel.default()).draw(4, 4)
+    ref = s.scale * keypoints(Skeleton.default(s.side), s.pose)
+    assert np.allclose(s.keypoints_world, ref)
+
+
+def test_fig16_sample_file_is_the_demo_sequence():
+    from hand_rig.render.demo import FIG16
+
+    doc = json.loads(open("samples/sequences/fig16_thumb_middle.json").read())
+    assert parse_sequence(doc).pins.keys() == parse_sequence(FIG16).pins.keys()
+    a, b = parse_sequence(doc), parse_sequence(FIG16)
+    assert all(np.array_equal(a.pins[k], b.pins[k]) for k in a.pins)
+    assert a.cameras == b.cameras and a.render == b.render

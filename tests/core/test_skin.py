@@ -1,0 +1,248 @@
+"""Skin from two range scans: the committed sample and another generated hand, end to end."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hand_rig.cli import main
+from hand_rig.core.skeleton import LINK_NAMES, Skeleton
+from hand_rig.core.skin.io import Scan, load_scan, write_ply
+from hand_rig.core.skin.pipeline import build_skin
+from hand_rig.core.skin.quality import assess, deform, named_poses
+from hand_rig.core.skin.register import kabsch
+from hand_rig.core.skin.scanner import ScanSpec, generate_sample, load_truth
+from hand_rig.core.skin.section import mesh_topology, polar_resample
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = ROOT / "samples" / "scans"
+
+
+@pytest.fixture(scope="module")
+def sample_result():
+    res = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", SAMPLE / "skeleton.json")
+    truth = load_truth(SAMPLE / "truth.npz")
+    return res, truth, assess(res.mesh, res.skeleton, truth)
+
+
+@pytest.fixture(scope="module")
+def other_hand():
+    """A hand unlike the sample: left, smaller, curled, spread, thicker, thinner fingers."""
+    spec = ScanSpec(seed=7, side="L", hand_length_m=0.165, hand_breadth_m=0.08, curl_deg=15,
+                    spread_deg=8, thickness=1.15, width=0.9, size=256)
+    return generate_sample(spec, truth_spacing=1.2e-3)
+
+
+def _scans(s):
+    return [Scan(s[v]["points"].astype(float), s[v]["markers"].astype(float), v, v)
+            for v in ("palmar", "dorsal")]
+
+
+def test_sample_files_are_spec_scans():
+    sc = load_scan(SAMPLE / "palmar.npz")
+    assert sc.points.shape == (512, 512, 3) and sc.markers.shape == (9, 3)
+    assert sc.view == "palmar"
+    # The platform is in the scan: most points lie at the platform's height.
+    z = sc.cloud[:, 2]
+    assert np.mean(np.abs(z - np.median(z)) < 1e-3) > 0.5
+    # Dropouts exist (grazing angles), the samples stay small.
+    assert 0.001 < np.mean(np.isnan(sc.points[..., 0])) < 0.2
+    assert sum(p.stat().st_size for p in SAMPLE.iterdir()) < 20e6
+
+
+def test_sample_quality_meets_targets(sample_result):
+    res, truth, q = sample_result
+    m2s, s2m = q["mesh_to_surface"], q["surface_to_mesh"]
+    assert m2s["rms_mm"] <= 1.0 and m2s["p95_mm"] <= 2.5
+    assert s2m["rms_mm"] <= 1.0 and s2m["p95_mm"] <= 2.5
+    assert q["label_accuracy"] >= 0.98
+    topo = q["topology"]
+    assert topo == {"components": 1, "boundary_edges": topo["boundary_edges"],
+                    "boundary_loops": 1, "non_manifold_edges": 0, "degenerate_faces": 0}
+    # The one opening is the wrist: its edges are the first palm ring.
+    assert topo["boundary_edges"] == res.mesh.info["palm_ring"]
+
+
+def test_sample_registration_recovers_the_true_motion(sample_result):
+    res, _, _ = sample_result
+    meta = json.loads((SAMPLE / "sample.json").read_text())
+    true = np.array(meta["dorsal_to_palmar"])
+    got = np.array(res.summary["registration"]["matrix"])
+    angle = np.degrees(np.arccos(np.clip((np.trace(true[:3, :3].T @ got[:3, :3]) - 1) / 2,
+                                         -1, 1)))
+    assert angle < 0.3
+    assert np.linalg.norm(true[:3, 3] - got[:3, 3]) < 1e-3
+    assert res.summary["registration"]["rms_mm"] < 0.5
+    assert len(res.summary["registration"]["residuals_mm"]) == 9
+
+
+def test_default_resolution_is_the_papers(sample_result):
+    res, _, _ = sample_result
+    info = res.mesh.info
+    assert info["sections"] == 50 and info["ring"] == 10
+    # Paper: about 8,000 triangles for the whole hand; ours is the same order.
+    assert 3000 <= info["triangles"] <= 10000
+    # Every link has vertices (one vertex group per bone in Blender).
+    assert set(np.unique(res.mesh.labels)) == set(range(len(LINK_NAMES)))
+
+
+def test_link_surfaces_move_rigidly_and_stay_connected(sample_result):
+    res, _, _ = sample_result
+    mesh, sk = res.mesh, res.skeleton
+    fist = named_poses()["fist"]
+    moved = deform(mesh, sk, fist)
+    # Rigid per link: distances within one link's vertices are preserved...
+    for li in (LINK_NAMES.index("index.middle"), LINK_NAMES.index("thumb.distal")):
+        v0, v1 = mesh.vertices[mesh.labels == li], moved[mesh.labels == li]
+        d0 = np.linalg.norm(v0[:, None] - v0[None], axis=-1)
+        d1 = np.linalg.norm(v1[:, None] - v1[None], axis=-1)
+        assert np.allclose(d0, d1, atol=1e-9)
+    # ... the fingertips really moved (towards the palm) ...
+    tip = mesh.labels == LINK_NAMES.index("middle.distal")
+    assert np.min(np.linalg.norm(moved[tip] - mesh.vertices[tip], axis=1)) > 0.03
+    # ... and the surface is still one piece with the wrist as its only opening.
+    assert mesh_topology(mesh.faces, len(moved))["boundary_loops"] == 1
+    assert np.isfinite(moved).all()
+
+
+def test_motion_figures_reported(sample_result):
+    _, _, q = sample_result
+    for pose in ("fist", "spread"):
+        m = q["motion"][pose]
+        assert m["boundary_loops"] == 1
+        assert m["max_stretch"] >= m["p99_stretch"] >= 1.0
+
+
+def test_other_hand_meets_targets(other_hand):
+    pal, dor = _scans(other_hand)
+    sk = Skeleton.from_placement(other_hand["skeleton"])
+    assert sk.side == "L"
+    for mode in ("paper", "perpendicular"):
+        res = build_skin(pal, dor, sk, mode=mode)
+        q = assess(res.mesh, sk, other_hand["truth"])
+        assert q["mesh_to_surface"]["rms_mm"] <= 1.0, mode
+        assert q["mesh_to_surface"]["p95_mm"] <= 2.5, mode
+        assert q["surface_to_mesh"]["rms_mm"] <= 1.0, mode
+        assert q["surface_to_mesh"]["p95_mm"] <= 2.5, mode
+        assert q["label_accuracy"] >= 0.98, mode
+        assert q["topology"]["components"] == 1 and q["topology"]["boundary_loops"] == 1
+        assert q["topology"]["non_manifold_edges"] == 0
+
+
+def test_higher_resolution_option(other_hand):
+    pal, dor = _scans(other_hand)
+    sk = Skeleton.from_placement(other_hand["skeleton"])
+    lo = build_skin(pal, dor, sk)
+    hi = build_skin(pal, dor, sk, sections=80, ring=14)
+    assert hi.mesh.info["triangles"] > 2 * lo.mesh.info["triangles"]
+    q = assess(hi.mesh, sk, other_hand["truth"])
+    assert q["surface_to_mesh"]["rms_mm"] <= 1.0
+    assert q["topology"]["boundary_loops"] == 1
+
+
+def test_generator_is_deterministic():
+    spec = ScanSpec(seed=3, size=48)
+    a = generate_sample(spec, truth_spacing=4e-3)
+    b = generate_sample(spec, truth_spacing=4e-3)
+    np.testing.assert_array_equal(a["palmar"]["points"], b["palmar"]["points"])
+    np.testing.assert_array_equal(a["dorsal"]["markers"], b["dorsal"]["markers"])
+    c = generate_sample(ScanSpec(seed=4, size=48), truth_spacing=4e-3)
+    assert not np.array_equal(a["palmar"]["points"], c["palmar"]["points"], equal_nan=True)
+
+
+def test_polar_resample_eq17_18():
+    # A circle of radius 2 sampled at 7 angles: the ring lies on it at even angles.
+    ang = np.linspace(-np.pi, np.pi, 200, endpoint=False)
+    pts = 2.0 * np.column_stack([np.cos(ang), np.sin(ang)])
+    theta, r = polar_resample(pts, 10)
+    assert np.allclose(np.diff(theta), 2 * np.pi / 10)
+    assert np.allclose(r, 2.0, atol=1e-3)
+    # An open arc: from theta_min to theta_max, both ends included, radius interpolated.
+    arc = np.linspace(0, np.pi / 2, 50)
+    pts = np.column_stack([np.cos(arc), np.sin(arc)]) * (1 + arc)[:, None]
+    theta, r = polar_resample(pts, 10)
+    assert theta[0] == pytest.approx(0) and theta[-1] == pytest.approx(np.pi / 2)
+    assert np.allclose(r, 1 + theta, atol=2e-3)
+
+
+def test_kabsch_recovers_rotation():
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(9, 3))
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    m = kabsch(src, src @ q.T + [1, 2, 3])
+    assert np.allclose(m[:3, :3], q) and np.allclose(m[:3, 3], [1, 2, 3])
+
+
+def test_ply_and_mm_input_give_the_same_mesh(tmp_path, sample_result):
+    res, _, _ = sample_result
+    paths = {}
+    for view in ("palmar", "dorsal"):
+        sc = load_scan(SAMPLE / f"{view}.npz")
+        p = tmp_path / f"{view}.ply"
+        write_ply(p, sc.cloud * 1e3, binary=(view == "palmar"))
+        (tmp_path / f"{view}.markers.json").write_text(json.dumps(
+            {"markers": (sc.markers * 1e3).tolist(), "view": view}))
+        paths[view] = p
+    got = build_skin(paths["palmar"], paths["dorsal"], SAMPLE / "skeleton.json", units="mm")
+    assert got.mesh.info["triangles"] == res.mesh.info["triangles"]
+    assert np.allclose(got.mesh.vertices, res.mesh.vertices, atol=2e-5)
+
+
+@pytest.mark.parametrize("ext", [".npz", ".ply", ".obj"])
+def test_cli_skin_writes_mesh_with_labels(tmp_path, capsys, ext):
+    out = tmp_path / f"skin{ext}"
+    rc = main(["skin", "--palmar", str(SAMPLE / "palmar.npz"), "--dorsal",
+               str(SAMPLE / "dorsal.npz"), "--skeleton", str(SAMPLE / "skeleton.json"),
+               "--out", str(out), "--sections", "40", "--ring", "8"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["mesh"]["sections"] == 40 and summary["mesh"]["ring"] == 8
+    assert summary["registration"]["markers_used"] == 9
+    n = summary["mesh"]["vertices"]
+    if ext == ".npz":
+        with np.load(out, allow_pickle=False) as d:
+            assert d["vertices"].shape == (n, 3) and d["labels"].shape == (n,)
+            assert tuple(d["label_names"]) == LINK_NAMES
+    elif ext == ".ply":
+        head = out.read_bytes()[:400].decode("ascii", "replace")
+        assert f"element vertex {n}" in head and "property int label" in head
+    else:
+        text = out.read_text()
+        assert text.count("\nv ") == n and "g index.distal" in text
+
+
+def test_cli_generate_scans(tmp_path, capsys):
+    rc = main(["generate-scans", "--out", str(tmp_path), "--size", "40", "--seed", "5",
+               "--truth-spacing-mm", "4"])
+    assert rc == 0
+    files = json.loads(capsys.readouterr().out)["files"]
+    assert set(files) == {"palmar", "dorsal", "skeleton", "truth", "meta"}
+    assert load_scan(files["dorsal"]).points.shape == (40, 40, 3)
+    Skeleton.from_json(files["skeleton"])
+
+
+def test_joint_blend_weights_spread_the_bend(sample_result):
+    from hand_rig.core.errors import HandRigError
+    from hand_rig.core.skin.quality import stretch
+    from hand_rig.core.skin.weights import joint_weights
+
+    res, _, _ = sample_result
+    mesh, sk = res.mesh, res.skeleton
+    links, w = joint_weights(mesh, sk, 0.0)
+    assert np.all(links[:, 0] == mesh.labels) and np.all(w[:, 0] == 1.0)
+    links, w = joint_weights(mesh, sk, 1.0)
+    assert np.allclose(w.sum(axis=1), 1.0)
+    blended = w[:, 1] > 0
+    assert 0.05 < blended.mean() < 0.8
+    # Blends only pair a link with its parent, never across the rigid CMC joints.
+    from hand_rig.core.skeleton import LINKS
+    pairs = {(int(a), int(b)) for a, b in links[blended]}
+    assert all(LINKS[b].parent == a and LINKS[b].axes for a, b in pairs)
+    rigid = stretch(mesh, sk)
+    soft = stretch(mesh, sk, weights=(links, w))
+    for pose in ("fist", "spread"):
+        assert soft[pose]["p99_stretch"] < rigid[pose]["p99_stretch"]
+    with pytest.raises(HandRigError, match="joint_blend: must be between 0 and 3"):
+        joint_weights(mesh, sk, 5.0)
