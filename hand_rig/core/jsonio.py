@@ -79,11 +79,11 @@ def loads_json(text, where=None):
                            where=where) from None
 
 
-def write_atomic(path, data):
+def write_atomic(path, data, durable=True):
     """Write bytes or text to ``path`` through a temporary file and a rename.
 
     A reader (or a crash) never sees a partial file: either the old content or the
-    new one exists.
+    new one exists. The temporary is ``.NAME.XXXXXXXX.tmp`` in the same folder.
 
     Parameters
     ----------
@@ -91,6 +91,8 @@ def write_atomic(path, data):
         Destination.
     data : bytes or str
         Content; text is encoded as UTF-8.
+    durable : bool
+        ``fsync`` before the rename, so the new content survives a power loss too.
     """
     path = Path(path)
     if isinstance(data, str):
@@ -101,8 +103,9 @@ def write_atomic(path, data):
         os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         try:

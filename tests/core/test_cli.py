@@ -1,5 +1,6 @@
 """The command line: ``python -m hand_rig solve|model|demo`` and their errors."""
 
+import ast
 import json
 import subprocess
 import sys
@@ -110,5 +111,9 @@ def test_api_doc_names_every_public_name():
     missing = [n for n in hand_rig.core.__all__ if f"`{n}" not in text]
     assert not missing, f"docs/api.md does not document {missing}"
     for name in COMMANDS:
-        if name in ("solve", "model", "demo"):
-            assert f"python -m hand_rig {name}" in text
+        assert f"python -m hand_rig {name}" in text, f"docs/api.md does not show {name}"
+    tree = ast.parse((ROOT / "hand_rig" / "api.py").read_text())
+    api_all = next(ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+                   and getattr(n.targets[0], "id", "") == "__all__")
+    missing = [n for n in api_all if f"`{n}(" not in text]
+    assert not missing, f"docs/api.md does not document hand_rig.api.{missing}"

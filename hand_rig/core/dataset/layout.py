@@ -24,7 +24,7 @@ import re
 import shutil
 
 from ..errors import HandRigError
-from ..jsonio import loads_json, write_json
+from ..jsonio import loads_json, write_atomic, write_json
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +109,7 @@ def sample_files(index, passes):
 def write_file(path, data, durable=False):
     """Atomic write (temporary name in the same folder, then rename).
 
-    Unlike :func:`hand_rig.core.jsonio.write_atomic` it does not ``fsync`` unless asked:
+    :func:`hand_rig.core.jsonio.write_atomic` without ``fsync`` unless asked:
     a process killed at any moment leaves the old file or the new one either way, and
     after a power loss a file that did not reach the disk fails its SHA-256 check in
     the manifest, so the sample is redone on ``--resume``.
@@ -121,20 +121,7 @@ def write_file(path, data, durable=False):
     durable : bool
         ``fsync`` before the rename.
     """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            if durable:
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    write_atomic(path, data, durable=durable)
 
 
 def sha256_file(path):

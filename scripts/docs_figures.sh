@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Re-render every picture in docs/ with the project's own commands (Blender 5.3 venv).
+# Usage: scripts/docs_figures.sh        (about a minute on 2 cores)
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+scripts/venv.sh 5.3 >/dev/null
+py=.venv/blender-5.3/bin/python
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+mkdir -p docs/img/paper
+
+echo "== Fig. 7: rules fitted to the sample captures"
+$py -m hand_rig fit samples/capture/{fist,point,spread,pinch}.csv \
+    --out "$tmp/fitted_samples.json" --report docs/img/fitting >/dev/null
+
+echo "== Figs. 9, 12, 13, 15: skin from the two sample scans"
+$py -m hand_rig skin --palmar samples/scans/palmar.npz --dorsal samples/scans/dorsal.npz \
+    --skeleton samples/scans/skeleton.json --out "$tmp/skin.npz" --figures docs/img >/dev/null
+
+echo "== Fig. 16: zero input, then only the thumb and the middle finger given"
+for s in zero_input fig16_frames closed_with_equilibrium closed_without_equilibrium; do
+    $py -m hand_rig render "samples/sequences/$s.json" --out "$tmp/$s" 2>/dev/null | tail -n 1
+done
+cp "$tmp/zero_input/frame_0001.png" docs/img/paper/fig16_zero_input.png
+cp "$tmp/fig16_frames/frame_0001.png" docs/img/paper/fig16_half_closed.png
+cp "$tmp/fig16_frames/frame_0002.png" docs/img/paper/fig16_closed.png
+cp "$tmp/closed_with_equilibrium/frame_0001.png" docs/img/paper/closed_with_equilibrium.png
+cp "$tmp/closed_without_equilibrium/frame_0001.png" docs/img/paper/closed_without_equilibrium.png
+
+echo "== the main demo's contact sheet"
+$py -m hand_rig demo --out "$tmp/demo" --no-video >/dev/null 2>&1
+cp "$tmp/demo/contact_sheet.png" docs/img/demo_contact_sheet.png
+echo "done: docs/img"
