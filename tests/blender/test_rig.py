@@ -23,28 +23,6 @@ FREE = [n for n in DOF_NAMES if n not in PAPER_PINNED]
 FREE_IDX = [DOF_NAMES.index(n) for n in FREE]
 
 
-@pytest.fixture(scope="module")
-def hr(bpy_module):
-    import hand_rig
-
-    hand_rig.register()
-    yield hand_rig
-    hand_rig.unregister()
-
-
-@pytest.fixture
-def scene(bpy_module, hr):
-    reset(bpy_module)
-    return bpy_module.context.scene
-
-
-@pytest.fixture
-def api(hr):
-    from hand_rig import api
-
-    return api
-
-
 # -- armature ---------------------------------------------------------------------------
 @pytest.mark.parametrize("side", ["R", "L"])
 def test_add_hand_builds_the_paper_skeleton(scene, api, side):

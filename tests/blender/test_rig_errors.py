@@ -6,33 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from rig_helpers import as_stored, bone_angles, reset
+from rig_helpers import as_stored, bone_angles
 
 from hand_rig.core import HandRigError
 
 pytestmark = pytest.mark.blender
-
-
-@pytest.fixture(scope="module")
-def hr(bpy_module):
-    import hand_rig
-
-    hand_rig.register()
-    yield hand_rig
-    hand_rig.unregister()
-
-
-@pytest.fixture
-def scene(bpy_module, hr):
-    reset(bpy_module)
-    return bpy_module.context.scene
-
-
-@pytest.fixture
-def api(hr):
-    from hand_rig import api
-
-    return api
 
 
 @pytest.fixture

@@ -11,15 +11,6 @@ from hand_rig.core import DOF_NAMES
 pytestmark = pytest.mark.blender
 
 
-@pytest.fixture(scope="module")
-def hr(bpy_module):
-    import hand_rig
-
-    hand_rig.register()
-    yield hand_rig
-    hand_rig.unregister()
-
-
 @pytest.fixture
 def hand(bpy_module, hr):
     from hand_rig import api

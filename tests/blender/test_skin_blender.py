@@ -19,21 +19,6 @@ SAMPLE = ROOT / "samples" / "scans"
 
 
 @pytest.fixture(scope="module")
-def hr(bpy_module):
-    import hand_rig
-
-    hand_rig.register()
-    yield hand_rig
-    hand_rig.unregister()
-
-
-@pytest.fixture
-def scene(bpy_module, hr):
-    bpy_module.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    return bpy_module.context.scene
-
-
-@pytest.fixture(scope="module")
 def placement():
     return Skeleton.from_json(SAMPLE / "skeleton.json")
 
