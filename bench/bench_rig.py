@@ -9,7 +9,8 @@
   costs a second depsgraph pass (it would be ~2x).
 
 Times are the minimum over interleaved repeats (the least disturbed run, as timeit
-does). The value is CPU time of the process (all threads): on a shared machine wall
+does), each after one untimed warm-up frame (switching set-ups rebuilds per-rig state
+once). The value is CPU time of the process (all threads): on a shared machine wall
 time swings by 2x between runs; wall-time figures are given beside it. Run with the
 Blender 5.3 venv: ``make bench`` or ``.venv/blender-5.3/bin/python bench/run.py --only rig``.
 """
@@ -41,9 +42,13 @@ def _median_pair(scene, frames, on, off, repeat):
     """Interleaved repeats; the least disturbed (minimum) (cpu, wall) of ``on`` and ``off``."""
     t_on, t_off = [], []
     for _ in range(repeat):
+        # One untimed frame after each switch: re-registering the handlers drops the
+        # per-rig state (solve plan, caches), which is rebuilt once, not per frame.
         on()
+        scene.frame_set(frames[-1])
         t_on.append(_frames_time(scene, frames))
         off()
+        scene.frame_set(frames[-1])
         t_off.append(_frames_time(scene, frames))
     on()
     return tuple(np.min(t_on, axis=0)), tuple(np.min(t_off, axis=0))
