@@ -89,7 +89,8 @@ def _supervise(args, shard, every):
     from ..core.dataset import layout
 
     out = Path(args.out)
-    layout.precheck_dir(out, args.resume)  # fast errors; workers check the run identity
+    # fast errors; workers check the run identity
+    layout.precheck_dir(out, args.resume, indices=layout.shard_indices(args.count, shard))
     remaining = len(layout.pending(out, args.count, shard))
     k = 0
     while remaining > 0:
@@ -160,7 +161,8 @@ def run(args):
     from ..render.dataset import DatasetRenderer
 
     # Check the directory before building the scene (a full or read-only --out fails fast).
-    layout.precheck_dir(Path(args.out), args.resume)
+    layout.precheck_dir(Path(args.out), args.resume,
+                        indices=layout.shard_indices(args.count, shard))
     renderer = DatasetRenderer(config, model, blend=args.blend)
     res = generate(args.out, count=args.count, seed=args.seed, config=config, model=model,
                    shard=shard, resume=args.resume, renderer=renderer, progress_stream=sys.stderr,

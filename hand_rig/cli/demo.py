@@ -16,7 +16,7 @@ from ..core import DOF_NAMES, KEYPOINT_NAMES, PostureModel
 from ..core.dataset.sequence import parse_sequence
 from ..core.errors import HandRigError
 from ..core.fk import keypoints
-from ..core.jsonio import write_json
+from ..core.jsonio import read_json, write_json
 
 HELP = "Run the paper's experiment: key thumb and middle finger, solve the rest, render it."
 
@@ -86,9 +86,10 @@ def run(args):
     except OSError as exc:
         raise HandRigError(f"cannot create output directory: {exc.strerror}",
                            where=str(out)) from None
-    write_json(out / "demo_postures.json", {"dof_names": list(DOF_NAMES),
-                                            "keypoint_names": list(KEYPOINT_NAMES),
-                                            "pinned": sorted(seq.pins), "frames": rows})
+    doc = {"dof_names": list(DOF_NAMES), "keypoint_names": list(KEYPOINT_NAMES),
+           "keypoints_space": "model frame of the default skeleton (not rendered)",
+           "pinned": sorted(seq.pins), "frames": rows}
+    write_json(out / "demo_postures.json", doc)
     print(f"wrote {out / 'demo_postures.json'}")
     if args.no_render:
         return 0
@@ -103,6 +104,13 @@ def run(args):
     t0 = time.perf_counter()
     res = run_demo(out, frames=args.frames, resolution=args.resolution, engine=args.engine,
                    video=not args.no_video, progress_stream=sys.stderr)
+    # The rendered hand is the sample scans' hand: its keypoints come from the frames'
+    # annotations, so the summary matches the pictures.
+    for row, png in zip(rows, res["frames"]):
+        ann = read_json(Path(png).with_suffix(".json"))
+        row["keypoints_m"] = ann["keypoints_world_m"]
+    doc["keypoints_space"] = "world frame of the rendered hand (as in the annotations)"
+    write_json(out / "demo_postures.json", doc)
     print(f"rendered {len(res['frames'])} frames to {out / 'frames'}")
     print(f"contact sheet: {res['contact_sheet']}")
     if res.get("video"):

@@ -257,6 +257,8 @@ def propose_pairs(angles_deg, max_pairs=12, min_abs_r=0.8):
     moving = np.flatnonzero(rng >= MIN_RANGE_DEG)
     found = []
     xm = x[:, moving]
+    if x.shape[0] < MIN_SAMPLES:
+        return found  # too few frames to judge any correlation
     dense = bool(np.isfinite(xm).all()) and len(moving) > 1
     full = np.corrcoef(xm.T) if dense else None  # no NaN: one matrix for every pair
     for ii, a in enumerate(moving):

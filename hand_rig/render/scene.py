@@ -3,10 +3,11 @@
 Scene contents: one hand_rig armature per side (``hand_rig.api.add_hand``, or the
 user's armature from ``--blend``), its skin, one skin material, a sun, a world whose
 camera-visible colour (the background) is independent of its ambient strength, and
-one camera. Skin: a mesh deformed by the armature (Armature modifier) — the user's, or
-until the sample-scan skin builder is available, *stand-in capsules*: one tapered
-cylinder per link with a vertex group of weight 1 (the paper's rigid per-link
-surfaces, §4.3), built here only for rendering.
+one camera. Skin: a mesh deformed by the armature (Armature modifier) — the user's
+(``--blend``), the skin built from the sample scans (``samples/scans``, the default), or,
+where the samples are missing (an installed extension) or a sequence asks for another
+hand size, *stand-in capsules*: one tapered cylinder per link with a vertex group of
+weight 1 (the paper's rigid per-link surfaces, §4.3), built here only for rendering.
 
 Passes (docs/pipelines.md):
 
@@ -45,7 +46,6 @@ log = logging.getLogger(__name__)
 PREFIX = "hand_rig_render"
 MASK_ATTRIBUTE = "hand_rig_link_id"
 DEPTH_CHANNEL = "ViewLayer.Depth.Z"
-BACKGROUND_DEPTH = 1e9
 #: Seconds spent in Blender's image encoders (``save_render``) since the last reset.
 ENCODE_S = [0.0]
 
@@ -296,7 +296,7 @@ def _capsule_parts(skeleton, segments=12):
 def build_standin_skin(arm_ob, skeleton, collection):
     """Stand-in skin: one tapered capsule per link, rigidly bound to its bone.
 
-    Used only until the sample-scan skin builder (issue 5) is available; one mesh with
+    Used when no scan skin fits the hand (no samples, or another hand size); one mesh with
     one vertex group (weight 1) per link and an Armature modifier, like the paper's
     per-link surfaces.
 
@@ -389,9 +389,13 @@ class RenderScene:
     use_scans : bool
         Default scene: skin from the sample scans (``samples/scans``, on the armature
         placed by its ``skeleton.json``); ``False``, or no samples, uses stand-in capsules.
+    size : tuple of float, optional
+        ``(hand_length_m, hand_breadth_m)`` of a hand built without the scans (the sample
+        scans are of one 190 mm hand, so a given size implies ``use_scans=False``).
     """
 
-    def __init__(self, render, sides=("R",), blend=None, model=None, use_scans=True):
+    def __init__(self, render, sides=("R",), blend=None, model=None, use_scans=True,
+                 size=None):
         self.settings = dict(render)
         self.passes = list(render["passes"])
         hands = find_hands(blend) if blend is not None else []
@@ -410,7 +414,8 @@ class RenderScene:
                 self.hands.setdefault(skel.side, ob)
                 self.skeletons.setdefault(skel.side, skel)
         else:
-            scan_skin = use_scans and sample_scans() is not None
+            scan_skin = use_scans and size is None and sample_scans() is not None
+            self._size = size or (0.19, 0.085)
             for side in sides:
                 self.hands[side], self.skeletons[side] = self._add_hand(side, model, scan_skin)
             if scan_skin:
@@ -442,7 +447,9 @@ class RenderScene:
         if scan_skin:
             skeleton = mirrored_placement(Skeleton.from_json(sample_scans() / "skeleton.json"),
                                           side)
-        ob = api.add_hand(side=side, model=model, skeleton=skeleton, name=f"Hand.{side}",
+        hand_length, hand_breadth = self._size
+        ob = api.add_hand(side=side, hand_length=hand_length, hand_breadth=hand_breadth,
+                          model=model, skeleton=skeleton, name=f"Hand.{side}",
                           location=(0.0, 0.0, 0.0))
         skel, _ = rig_data(ob)
         return ob, skel
@@ -455,22 +462,23 @@ class RenderScene:
         first = "R" if "R" in self.hands else "L"
         ctx = bpy.context
         cloud = skin_ops.import_scans(ctx, str(scans / "palmar.npz"), str(scans / "dorsal.npz"))
+        tmp = None
         try:
             if first == "R":
                 skin = skin_ops.build_skin_object(ctx, self.hands["R"], cloud)
             else:  # the scans are of a right hand: build it on a temporary right armature
                 tmp, _ = self._add_hand("R", None, True)
                 skin = skin_ops.build_skin_object(ctx, tmp, cloud)
+                mirror_skin(skin, self.hands["L"], self.skeletons["L"])
         finally:
             me = cloud.data
             bpy.data.objects.remove(cloud)
             bpy.data.meshes.remove(me)
-        if first == "L":
-            mirror_skin(skin, self.hands["L"], self.skeletons["L"])
-            arm = tmp.data
-            bpy.data.objects.remove(tmp)
-            bpy.data.armatures.remove(arm)
-        elif "L" in self.hands:
+            if tmp is not None:  # also when the build failed: leave nothing behind
+                arm = tmp.data
+                bpy.data.objects.remove(tmp)
+                bpy.data.armatures.remove(arm)
+        if first == "R" and "L" in self.hands:
             other = skin.copy()
             other.data = skin.data.copy()
             self.coll.objects.link(other)

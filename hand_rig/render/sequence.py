@@ -81,7 +81,9 @@ def render_sequence(sequence, out_dir, *, blend=None, progress_stream=None, mode
                  else PostureModel.default())
     _check_out(out)
     if scene is None:
-        scene = RenderScene(seq.render, sides=(seq.hand["side"],), blend=blend, model=model)
+        h = seq.hand
+        size = (h["hand_length_m"], h["hand_breadth_m"]) if h["size_given"] else None
+        scene = RenderScene(seq.render, sides=(h["side"],), blend=blend, model=model, size=size)
     side = seq.hand["side"] if seq.hand["side"] in scene.hands else sorted(scene.hands)[0]
     if blend is not None:
         from ..blender.live import rig_data

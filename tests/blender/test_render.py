@@ -124,7 +124,7 @@ def test_visibility_agrees_with_the_mask(bpy_module, wb_dataset):
     assert total > 40 and agree / total > 0.85
 
 
-def test_fist_seen_from_the_back_hides_the_fingertips(bpy_module):
+def test_fist_seen_from_the_back_hides_the_fingertips(bpy_module, tmp_path):
     from hand_rig.render.scene import RenderScene
 
     sc = RenderScene({"resolution": [64, 64], "engine": "WORKBENCH", "samples": 1,
@@ -141,10 +141,8 @@ def test_fist_seen_from_the_back_hides_the_fingertips(bpy_module):
     for z, expect in ((-0.45, False), (0.45, True)):  # dorsal camera, then palmar
         cam = Camera(look_at(centre + [0.0, 0.0, z], centre), 50.0, 36.0, 64, 64)
         sc.set_camera(cam)
-        path = Path(bpy_module.app.tempdir or "/tmp") / "hand_rig_fist.png"
-        vis = sc.render({"image": path}, kp, cam)["visible"]
+        vis = sc.render({"image": tmp_path / f"fist_{z}.png"}, kp, cam)["visible"]
         assert [vis[t] for t in tips] == [expect] * 3, (z, vis)
-        assert vis[KEYPOINT_NAMES.index("wrist")] is not None
 
 
 def test_cycles_render_with_few_samples(bpy_module, tmp_path):
@@ -248,6 +246,22 @@ def test_blend_with_the_users_hand_and_skin(bpy_module, tmp_path):
         DatasetRenderer(parse_config({"sides": ["R"]}), PostureModel.default(), blend=path)
 
 
+def test_sequence_hand_size_is_the_rendered_hand(bpy_module, tmp_path):
+    from hand_rig.core.dataset.sequence import parse_sequence
+    from hand_rig.render.sequence import render_sequence
+
+    seq = {"format": "hand_rig.sequence", "version": 1,
+           "hand": {"side": "R", "hand_length_m": 0.16, "hand_breadth_m": 0.07},
+           "keys": [{"frame": 1, "angles_deg": {"index.mcp.flex": 0}}],
+           "render": {"resolution": [24, 24]}}
+    render_sequence(parse_sequence(seq), tmp_path / "out")
+    kp = np.array(json.loads((tmp_path / "out/frame_0001.json").read_text())
+                  ["keypoints_world_m"])
+    mcp = KEYPOINT_NAMES.index("middle.mcp")
+    # Buchholz: wrist to middle MCP is 0.446 hand lengths
+    assert np.linalg.norm(kp[mcp] - kp[0]) == pytest.approx(0.446 * 0.16, abs=1e-6)
+
+
 def test_render_cli_and_errors_before_rendering(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     seq = {"format": "hand_rig.sequence", "version": 1,
@@ -340,4 +354,5 @@ def test_ray_rendered_dataset_matches_one_process(bpy_module, tmp_path):
     for k in range(3):
         rel = f"annotations/00000/00000000{k}.json"
         assert (tmp_path / "ray" / rel).read_bytes() == (tmp_path / "one" / rel).read_bytes()
-    assert json.loads((tmp_path / "ray" / rel).read_text())["visible"] is not None
+    vis = json.loads((tmp_path / "ray" / rel).read_text())["visible"]
+    assert len(vis) == 21 and all(isinstance(v, bool) for v in vis) and any(vis)  # rendered

@@ -141,7 +141,7 @@ def test_model_text_not_json_or_not_text(two_hands, api):
     bad, _ = two_hands
     good_model = bad.data["hand_rig_model"]
     bad.data["hand_rig_model"] = "{not json"
-    with pytest.raises(HandRigError, match=r"hand_rig_model"):
+    with pytest.raises(HandRigError, match=r"hand_rig_model'?\]?: not valid JSON"):
         api.solve_now(bad)
     bad.data["hand_rig_model"] = 3
     with pytest.raises(HandRigError, match=r"\['hand_rig_model'\]: expected the embedded "

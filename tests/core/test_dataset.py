@@ -117,9 +117,12 @@ def test_bad_shard_spec(spec, msg):
 def test_same_annotations_whatever_the_shard_layout(tmp_path):
     one, three = tmp_path / "one", tmp_path / "three"
     generate(one, count=10, seed=3, config=CFG)
-    for i in (2, 0, 1):  # any order
-        generate(three, count=10, seed=3, config=CFG, shard=(i, 3), resume=True)
+    for i in (2, 0, 1):  # any order; fresh shards need no --resume in a shared directory
+        generate(three, count=10, seed=3, config=CFG, shard=(i, 3))
     assert _tree(one) == _tree(three)
+    # a shard run again without --resume is refused (its own samples are finished)
+    with pytest.raises(HandRigError, match="finished samples of this shard; pass --resume"):
+        generate(three, count=10, seed=3, config=CFG, shard=(1, 3))
     assert _manifest_indices(three) == list(range(10))
     ann = json.loads((one / "annotations/00000/000000004.json").read_text())
     assert ann["seed_sequence"] == [3, 4]
@@ -218,6 +221,11 @@ def test_bad_count_or_seed(count, seed, msg):
 
 @pytest.mark.parametrize("doc, msg", [
     ({"camra": {}}, r"config: unknown field 'camra'"),
+    ({"model": 5}, r"model: expected a model file path or null; got 5"),
+    ({"posture": {"pins": [0.5, 2]}}, r"posture\.pins: expected integer pin counts"),
+    ({"posture": {"use_limits": 1}}, r"posture\.use_limits: expected true or false; got 1"),
+    ({"background": {"min": [0.5, 0, 0], "max": [0.2, 1, 1]}},
+     r"background\.min\[0\]: min 0\.5 is above max 0\.2"),
     ({"render": {"resolution": [-4, 4]}}, r"render\.resolution\[0\]: must be between 1"),
     ({"render": {"engine": "POVRAY"}}, r"render\.engine: unknown engine 'POVRAY'"),
     ({"render": {"passes": ["image", "normals"]}}, r"render\.passes\[1\]: unknown pass"),

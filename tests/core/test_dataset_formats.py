@@ -93,6 +93,14 @@ def test_wrist_keys_are_interpolated():
      r"keys\[0\]\.wrist\.location_m: expected a list of 3 numbers"),
     ({"keys": [{"frame": 1}], "hand": {"side": "right"}}, r"hand\.side: expected 'R' or 'L'"),
     ({"keys": [{"frame": 1}], "fram": 3}, r"sequence: unknown field 'fram'"),
+    ({"keys": [{"frame": 1}], "frames": [1.5, 4]}, r"frames: expected integer frame numbers"),
+    ({"keys": [{"frame": -900000}, {"frame": 900000}]},
+     r"frames: at most 1000000 frames; got 1800001"),
+    ({"keys": [{"frame": 1}], "hand": {"model": 3}},
+     r"hand\.model: expected a model file path or null; got 3"),
+    ({"keys": [{"frame": 1}], "hand": {"use_limits": "yes"}},
+     r"hand\.use_limits: expected true or false; got 'yes'"),
+    ({"keys": [{"frame": 1}], "cameras": [{"name": "a b"}]}, r"cameras\[0\]\.name"),
 ])
 def test_bad_sequences(doc, msg):
     with pytest.raises(HandRigError, match=msg):

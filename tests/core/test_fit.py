@@ -258,3 +258,10 @@ def test_refitting_a_fitted_model_keeps_one_provenance():
     for a, b in zip(once.constraints, twice.constraints):
         assert a.source == b.source and a.source.count("rule from:") == 1
     np.testing.assert_allclose(once.A, twice.A)
+
+
+def test_propose_needs_at_least_three_frames():
+    rng = np.random.default_rng(0)
+    assert propose_pairs(rng.uniform(0, 90, (2, 25)), min_abs_r=0.5) == []
+    assert propose_pairs(rng.uniform(0, 90, (2, 25)) * np.r_[np.nan, np.ones(24)],
+                         min_abs_r=0.5) == []

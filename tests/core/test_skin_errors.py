@@ -217,6 +217,11 @@ def test_bad_section_options(scans):
         section(cloud, sk, ring=3)
     with pytest.raises(HandRigError, match="mode: must be 'paper' or 'perpendicular'"):
         section(cloud, sk, mode="x")
+    for bad in (0, 2, 2.5, True):
+        with pytest.raises(HandRigError, match=r"min_points: must be an integer >= 3"):
+            section(cloud, sk, min_points=bad)
+    with pytest.raises(HandRigError, match=r"cloud: expected at least 100 points"):
+        section(cloud[:50], sk)
 
 
 def test_cli_error_leaves_no_output(tmp_path, capsys):

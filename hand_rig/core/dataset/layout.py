@@ -133,7 +133,7 @@ def sha256_file(path):
     return h.hexdigest()
 
 
-def precheck_dir(out_dir, resume, need_bytes=1_000_000):
+def precheck_dir(out_dir, resume, need_bytes=1_000_000, indices=None):
     """Checks that need no run identity: creatable, writable, not full, ``--resume``.
 
     Parameters
@@ -143,6 +143,10 @@ def precheck_dir(out_dir, resume, need_bytes=1_000_000):
         Allow a directory that already has finished samples.
     need_bytes : int
         Free space the run needs at least; less is refused (directory "full").
+    indices : iterable of int, optional
+        The samples this process will do (its shard). Finished samples of *other*
+        shards in a shared directory are no reason to refuse; without ``indices`` any
+        finished sample is.
 
     Raises
     ------
@@ -163,12 +167,14 @@ def precheck_dir(out_dir, resume, need_bytes=1_000_000):
         raise HandRigError(f"{MANIFEST} without {INFO}: not a hand_rig dataset directory",
                            where=str(out_dir))
     if (out_dir / MANIFEST).exists() and (out_dir / MANIFEST).stat().st_size and not resume:
-        raise HandRigError("the directory already has finished samples; pass --resume to "
-                           "continue this run, or use a new --out directory",
-                           where=str(out_dir))
+        mine = None if indices is None else set(indices)
+        if mine is None or mine & set(read_manifest(out_dir, verify=False)):
+            raise HandRigError("the directory already has finished samples of this shard; "
+                               "pass --resume to continue this run, or use a new --out "
+                               "directory", where=str(out_dir))
 
 
-def prepare_dir(out_dir, info, resume, need_bytes):
+def prepare_dir(out_dir, info, resume, need_bytes, indices=None):
     """Create/check the output directory and its ``dataset.json`` before any sample.
 
     Parameters
@@ -180,6 +186,8 @@ def prepare_dir(out_dir, info, resume, need_bytes):
         Allow a directory that already has finished samples of the same run.
     need_bytes : int
         Free space the run needs at least; less is refused (directory "full").
+    indices : iterable of int, optional
+        This process's samples (see :func:`precheck_dir`).
 
     Raises
     ------
@@ -187,7 +195,7 @@ def prepare_dir(out_dir, info, resume, need_bytes):
         Not writable, full, another run's directory, or finished samples without
         ``--resume``.
     """
-    precheck_dir(out_dir, resume, need_bytes)
+    precheck_dir(out_dir, resume, need_bytes, indices)
     path = out_dir / INFO
     if path.exists():
         try:

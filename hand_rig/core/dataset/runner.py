@@ -137,7 +137,7 @@ def generate(out_dir, *, count, seed, config, model=None, shard=(0, 1), resume=F
         if indices and not 0 <= indices[0] <= indices[-1] < count:
             raise HandRigError(f"sample indices must lie in 0..{count - 1}", where="indices")
     need = bytes_per_sample(config, passes) * min(len(indices), 100) + 1_000_000
-    layout.prepare_dir(out, info, resume, need)
+    layout.prepare_dir(out, info, resume, need, indices)
     done = layout.read_manifest(out)
     todo = [i for i in indices if i not in done]
     finished_before = len(indices) - len(todo)

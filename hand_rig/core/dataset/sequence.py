@@ -213,6 +213,9 @@ def parse_hand(v, where="hand"):
                                    0.03, 0.5),
         "hand_breadth_m": ck.number(v.get("hand_breadth_m", 0.085), f"{where}.hand_breadth_m",
                                     0.03, 0.5),
+        # A given size builds that hand (stand-in skin); without one the default scene
+        # uses the sample scans' hand.
+        "size_given": "hand_length_m" in v or "hand_breadth_m" in v,
         "model": model,
         "strength": ck.number(v.get("strength", 1.0), f"{where}.strength", 0.0, 100.0),
         "use_limits": use_limits,

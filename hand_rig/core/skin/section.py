@@ -259,7 +259,11 @@ def section(cloud, skeleton, *, sections=50, ring=10, palm_ring=None, mode="pape
                            where="palm_ring")
     if mode not in ("paper", "perpendicular"):
         raise HandRigError(f"must be 'paper' or 'perpendicular'; got {mode!r}", where="mode")
-    min_points = max(6, ring // 2) if min_points is None else int(min_points)
+    if min_points is None:
+        min_points = max(6, ring // 2)
+    elif isinstance(min_points, bool) or not isinstance(min_points, int) or min_points < 3:
+        raise HandRigError(f"must be an integer >= 3 (points needed to resample a section); "
+                           f"got {min_points!r}", where="min_points")
     cloud = np.asarray(cloud, dtype=np.float64)
     if cloud.ndim != 2 or cloud.shape[1] != 3 or len(cloud) < 100:
         raise HandRigError(f"expected at least 100 points of shape (N, 3); got {cloud.shape}",
