@@ -2,9 +2,10 @@
 Blender render loop of the same posed scene, and memory over many samples.
 
 * own work = a dataset sample's wall time minus the time inside Blender's render calls
-  (sampling + solve, posing, camera/light/colours, PNG + depth EXR writes, depth read
-  and visibility, annotation, manifest), WORKBENCH 256 x 256, image pass; and the same
-  without the time inside Blender's image encoders (``save_render``).
+  (sampling + solve, posing, camera/light/colours, PNG + depth EXR writes, reading the
+  keypoints' depth pixels and visibility, annotation, manifest), WORKBENCH 256 x 256,
+  image pass; and the same without the time inside Blender's image encoders
+  (``save_render``: the PNG, which the bare loop writes too, and the 32-bit depth EXR).
 * throughput: the same samples (pose, camera, light, colours) rendered by hand_rig's
   dataset loop and by a bare loop (set the same pose/camera, ``render.render``,
   ``save_render`` PNG), WORKBENCH and CYCLES (16 samples, CPU) at 256 x 256, sample by

@@ -6,7 +6,8 @@
 * Skinned mesh: one hand with a 50k-vertex mesh (one vertex group per link, an
   Armature modifier, the paper's rigid skin). Baseline: the same hand baked (every DOF
   keyed) and the extension's handlers removed. The ratio shows whether the live solve
-  costs a second depsgraph pass (it would be ~2x).
+  costs a second depsgraph pass (it would be ~2x). Its note gives the handler's own time
+  inside ``frame_set`` (right after the deform, cold CPU caches) and called alone.
 
 Times are the minimum over interleaved repeats (the least disturbed run, as timeit
 does), each after one untimed warm-up frame (switching set-ups rebuilds per-rig state
@@ -98,6 +99,40 @@ def _skin(bpy, ob, n_target=50_000):
     return skin, len(verts)
 
 
+def _handler_in_situ(live, scene, frames):
+    """Median wall time of the live handler's work inside ``frame_set`` and called alone.
+
+    Inside ``frame_set`` it runs right after the previous frame's mesh deform, with cold
+    CPU caches; alone, the same calls run back to back with warm caches.
+
+    Returns
+    -------
+    tuple of float
+        (inside, alone), seconds per call.
+    """
+    solve_all, inside = live.solve_all, []
+
+    def timed(*args):
+        t0 = time.perf_counter()
+        try:
+            return solve_all(*args)
+        finally:
+            inside.append(time.perf_counter() - t0)
+
+    live.solve_all = timed  # the handler looks solve_all up at each call
+    try:
+        for f in frames:
+            scene.frame_set(f)
+    finally:
+        live.solve_all = solve_all
+    alone = []
+    for f in frames:
+        t0 = time.perf_counter()
+        solve_all(scene, float(f))
+        alone.append(time.perf_counter() - t0)
+    return float(np.median(inside)), float(np.median(alone))
+
+
 def _assign(ad, action):
     ad.action = action
     if "action_slot" in ad.bl_rna.properties and ad.action_slot is None:
@@ -178,12 +213,15 @@ def run(quick=False):
         (c_live, w_live), (c_baked, w_baked) = _median_pair(scene, frames, use_live,
                                                             use_baked, repeat)
         ratio = c_live / c_baked
+        h_in, h_alone = _handler_in_situ(live, scene, frames)
         rows.append({"name": f"rig: frame_set with a {nv // 1000}k-vertex skinned mesh, "
                              "live / baked", "value": float(ratio), "unit": "x (CPU)",
                      "target": "<= 1.2", "baseline": f"baked action {c_baked * 1e3:.2f} ms "
                                                      f"CPU, live {c_live * 1e3:.2f} ms",
                      "ok": bool(ratio <= 1.2),
-                     "note": f"rigid skin, Armature modifier; wall ratio {w_live / w_baked:.2f}"})
+                     "note": f"rigid skin, Armature modifier; wall ratio {w_live / w_baked:.2f}; "
+                             f"handler {h_in * 1e3:.3f} ms wall inside frame_set, "
+                             f"{h_alone * 1e3:.3f} ms called alone (warm caches)"})
     finally:
         hand_rig.unregister()
     return rows

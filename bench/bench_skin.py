@@ -49,26 +49,31 @@ def _blender_time(repeat):
         ctx = bpy.context
         scans = import_scans(ctx, str(SAMPLE / "palmar.npz"))
         arm = api.add_hand(skeleton=Skeleton.from_json(SAMPLE / "skeleton.json"))
-        extras, totals = [], []
+        extras = {0.0: [], 1.0: []}  # surface blend -> extra seconds per build
+        totals = {0.0: [], 1.0: []}
 
-        def build():
+        def build(blend):
             t = time.perf_counter()
-            ob = build_skin_object(ctx, arm, scans, use_subsurf=True)
+            ob = build_skin_object(ctx, arm, scans, use_subsurf=True, surface_blend=blend)
             total = time.perf_counter() - t
             core = json.loads(ob["hand_rig_skin"])["times"]["total_s"]
-            extras.append(total - core)
-            totals.append(total)
+            extras[blend].append(total - core)
+            totals[blend].append(total)
             me = ob.data
             bpy.data.objects.remove(ob)
             bpy.data.meshes.remove(me)
 
-        for _ in range(repeat):
-            build()
-        i = min(range(repeat), key=lambda j: extras[j])
+        for _ in range(repeat):  # interleaved: rigid, blended, rigid, blended, ...
+            for blend in extras:
+                build(blend)
     finally:
         hand_rig.unregister()
-    return extras[i], (f"object build incl. pipeline {totals[i]:.3f} s minus the pipeline's "
-                       "own time in the same call")
+    rows = {}
+    for blend, ext in extras.items():
+        i = min(range(repeat), key=lambda j: ext[j])
+        rows[blend] = (ext[i], f"object build incl. pipeline {totals[blend][i]:.3f} s minus "
+                               "the pipeline's own time in the same call")
+    return rows, None
 
 
 def run(quick=False):
@@ -88,10 +93,16 @@ def run(quick=False):
     out.append({"name": f"skin core {big}x{big} / 512x512 time", "value": ratio, "unit": "x",
                 "target": f"<= {limit:.2f}x", "baseline": f"512x512: {t512:.3f} s",
                 "ok": ratio <= limit, "note": f"{big}x{big}: {tbig:.3f} s"})
-    extra, note = _blender_time(repeat)
-    if extra is not None:
+    rows, _ = _blender_time(repeat)
+    if rows is not None:
+        extra, note = rows[0.0]
         out.append({"name": "skin Blender object (vertex groups, modifiers)", "value": extra,
                     "unit": "s", "target": "<= 1 s", "baseline": None, "ok": extra <= 1.0,
+                    "note": note})
+        soft, note = rows[1.0]
+        out.append({"name": "skin Blender object, surface blend 1.0 (weights + groups)",
+                    "value": soft, "unit": "s", "target": "<= 1 s",
+                    "baseline": f"rigid, same run: {extra:.3f} s", "ok": soft <= 1.0,
                     "note": note})
     return out
 

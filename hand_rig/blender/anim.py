@@ -29,18 +29,34 @@ def fcurves_of(id_data):
         channelbag), ``None`` when the ID has no action or no curves for its slot.
     """
     ad = id_data.animation_data
-    if ad is None or ad.action is None:
+    if ad is None:
         return None
     action = ad.action
-    if "action_slot" in ad.bl_rna.properties:
+    if action is None:
+        return None
+    if _slotted():
         slot = ad.action_slot
         if slot is None:
             return None
-        from bpy_extras import anim_utils
-
-        bag = anim_utils.action_get_channelbag_for_slot(action, slot)
-        return None if bag is None else bag.fcurves
+        # As bpy_extras.anim_utils.action_get_channelbag_for_slot (the first
+        # channelbag of the slot over layers and strips), inlined: this runs every frame.
+        for layer in action.layers:
+            for strip in layer.strips:
+                bag = strip.channelbag(slot)
+                if bag is not None:
+                    return bag.fcurves
+        return None
     return action.fcurves
+
+
+_SLOTTED = []
+
+
+def _slotted():
+    """Whether this Blender has slotted actions (4.4+), looked up once."""
+    if not _SLOTTED:
+        _SLOTTED.append("action_slot" in bpy.types.AnimData.bl_rna.properties)
+    return _SLOTTED[0]
 
 
 def ensure_fcurves(id_data, action_name):

@@ -36,6 +36,7 @@ from bpy.app.handlers import persistent
 from ..core.errors import HandRigError
 from ..core.model import PostureModel
 from ..core.skeleton import DOF_NAMES, LINKS, Skeleton
+from ..core.solver import solve_checked
 from . import anim, props
 from .props import DOF_SLOTS
 
@@ -152,8 +153,11 @@ def rig_data(ob, st=None):
         what = "no object" if ob is None else f"{ob.type.lower()} object {ob.name!r}"
         raise HandRigError(f"not a hand_rig armature ({what}; create one with "
                            "Add > Armature > Hand Rig)", where=None if ob is None else ob.name)
-    arm = ob.data
-    st = st or state(ob)
+    return _rig_data(ob.data, st or state(ob))
+
+
+def _rig_data(arm, st):
+    """:func:`rig_data` for an object already known to be a hand (its data ``arm``)."""
     skel_text = arm.get(props.KEY_SKELETON)
     model_text = arm.get(props.KEY_MODEL)
     if skel_text != st.skel_text or model_text != st.model_text:
@@ -295,21 +299,27 @@ class Inputs:
     __slots__ = ("torques", "pins", "keyed", "strength", "use_limits", "rot")
 
 
-def _gather(ob, st, skeleton, frame):
-    arm = ob.data
+def _gather(ob, st, skeleton, frame, arm=None):
+    if arm is None:
+        arm = ob.data
     bones, _ = _bone_index(ob, st, skeleton)
     fcurves = anim.fcurves_of(ob)
     pin_keyed = props.setting(arm, props.KEY_PIN_KEYED)
     plan = _plan(ob, st, skeleton, fcurves, pin_keyed)
+    # One slice fetches every curve (and below every bone) in a single call: indexing
+    # the collections one item at a time costs several times more per item.
+    fcl = fcurves[:] if plan.fc_check else None
     for i, path, index in plan.fc_check:
-        fc = fcurves[i]
+        fc = fcl[i]
         if fc.data_path != path or fc.array_index != index:  # channels were reordered
             st.plan_key = None
             plan = _plan(ob, st, skeleton, fcurves, pin_keyed)
+            fcl = fcurves[:] if plan.fc_check else None
             break
     rot = array("f", bytes(12 * len(bones)))
     bones.foreach_get("rotation_euler", rot)
-    dbs = [bones[i] for i in plan.dof_bones]
+    allb = bones[:]
+    dbs = [allb[i] for i in plan.dof_bones]
     torques = [0.0] * _N
     pin_k, pin_v = [], []
     try:
@@ -326,12 +336,12 @@ def _gather(ob, st, skeleton, frame):
             p_rows = plan.p_static + [(k, bi, key, flat) for k, _, bi, key, flat in plan.p_anim]
         else:
             for k, fc, _bi, _key in plan.t_anim:
-                torques[k] = fcurves[fc].evaluate(frame)
+                torques[k] = fcl[fc].evaluate(frame)
             for k, fc, _flat in plan.p_keyed:
                 pin_k.append(k)
-                pin_v.append(fcurves[fc].evaluate(frame))
+                pin_v.append(fcl[fc].evaluate(frame))
             for k, fc, _bi, _key, flat in plan.p_anim:
-                if fcurves[fc].evaluate(frame) >= 0.5:
+                if fcl[fc].evaluate(frame) >= 0.5:
                     pin_k.append(k)
                     pin_v.append(rot[flat])
             p_rows = plan.p_static
@@ -344,7 +354,7 @@ def _gather(ob, st, skeleton, frame):
         if not math.isfinite(total):
             raise ValueError
     except (KeyError, TypeError, ValueError):
-        torques, pin_k, pin_v = _slow_inputs(plan, dbs, fcurves, rot, frame)
+        torques, pin_k, pin_v = _slow_inputs(plan, dbs, fcl, rot, frame)
     signs = st.signs
     pins = {DOF_NAMES[k]: math.degrees(v) * signs[k] for k, v in zip(pin_k, pin_v)}
     inp = Inputs()
@@ -446,11 +456,16 @@ def solve_rig(ob, frame=None, write=True):
         Bad rig data or inputs (named).
     """
     skeleton, model = rig_data(ob)
-    st = state(ob)
+    return _solve(ob, ob.data, state(ob), skeleton, model, frame, write)
+
+
+def _solve(ob, arm, st, skeleton, model, frame, write):
+    """:func:`solve_rig` for a hand whose data and state the caller has fetched."""
     _check_object(ob)
-    inp = _gather(ob, st, skeleton, frame)
-    res = model.solve(torques=inp.torques, pins=inp.pins or None,
-                      use_limits=inp.use_limits, strength=inp.strength)
+    inp = _gather(ob, st, skeleton, frame, arm)
+    # The inputs are checked by _gather: the solver's lean entry skips re-checking them
+    # (same result as model.solve, bit for bit).
+    res = solve_checked(model, inp.torques, inp.pins, inp.use_limits, inp.strength)
     if write:
         _write(ob, st, inp, res.angles)
     st.result = res
@@ -564,11 +579,14 @@ def solve_all(scene, frame=None):
     n = 0
     if _SUSPENDED[0]:
         return n
-    for ob in hand_objects(scene):
-        if not props.setting(ob.data, props.KEY_LIVE):
+    for ob in hand_objects(scene):  # each checked to be a hand in this call
+        arm = ob.data
+        if not props.setting(arm, props.KEY_LIVE):
             continue
         try:
-            solve_rig(ob, frame)
+            st = state(ob)
+            skeleton, model = _rig_data(arm, st)
+            _solve(ob, arm, st, skeleton, model, frame, True)
         except HandRigError as exc:
             _flag(ob, str(exc))
             continue

@@ -171,7 +171,7 @@ def placement_from_armature(ob):
 
 def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpendicular=False,
                       use_subsurf=False, subsurf_levels=1, use_preserve_volume=True,
-                      joint_blend=0.0, report=None):
+                      joint_blend=0.0, surface_blend=0.0, report=None):
     """Build the skin mesh of an armature from an imported scan cloud object.
 
     Parameters
@@ -193,6 +193,10 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
         Armature modifier's Preserve Volume (dual quaternions).
     joint_blend : float
         Blend the weights across moving joints (link widths); 0 = rigid, weight 1.0.
+    surface_blend : float
+        Blend every link surface into its neighbours over the surface (link widths; see
+        :func:`hand_rig.core.skin.weights.surface_weights`); 0 = rigid. Not together
+        with ``joint_blend``.
     report : callable, optional
         ``report(str)``.
 
@@ -202,7 +206,7 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
         The skin mesh, parented to the armature.
     """
     from ..core.skin.pipeline import build_skin
-    from ..core.skin.weights import joint_weights
+    from ..core.skin.weights import joint_weights, surface_weights
 
     if not props.is_hand(armature):
         raise HandRigError("select a hand_rig armature to build the skin on",
@@ -211,6 +215,9 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
     if not isinstance(info, str):
         raise HandRigError("no imported hand range scans (File > Import > Hand range scans)",
                            where=getattr(scans, "name", None))
+    if joint_blend and surface_blend:
+        raise HandRigError("choose one of joint blend and surface blend, not both",
+                           where="surface_blend")
     cfg = json.loads(info)
     skel = placement_from_armature(armature)
     res = build_skin(cfg["palmar"], cfg["dorsal"], skel, units=cfg["units"],
@@ -219,7 +226,11 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
                      platform_threshold_m=cfg.get("platform_threshold_m"),
                      marker_tolerance_m=cfg.get("marker_tolerance_m", 2e-3), report=report)
     mesh = res.mesh
-    links, weights = joint_weights(mesh, skel, joint_blend)
+    if surface_blend:
+        links, weights = surface_weights(mesh, skel, surface_blend)
+    else:
+        links, weights = joint_weights(mesh, skel, joint_blend)
+    rigid = not (joint_blend or surface_blend)
     me = new_mesh(f"{armature.name}.skin", mesh.vertices, mesh.faces)
     ob = None
     try:
@@ -228,11 +239,11 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
         ob = bpy.data.objects.new(f"{armature.name}.skin", me)
         names = skel.bone_names
         groups = [ob.vertex_groups.new(name=name) for name in names]
-        for col in (0, 1):
+        for col in range(weights.shape[1]):
             w = weights[:, col]
             for li, vg in enumerate(groups):
                 ids = np.where((links[:, col] == li) & (w > 0))[0]
-                if col == 0 and joint_blend == 0.0:
+                if col == 0 and rigid:
                     if len(ids):
                         vg.add(ids.tolist(), 1.0, "REPLACE")
                     continue
@@ -333,6 +344,11 @@ class HANDRIG_OT_build_skin(bpy.types.Operator):
         name="Joint Blend", default=0.0, min=0.0, max=3.0,
         description="Blend weights across moving joints over this many link widths "
                     "(0: rigid link surfaces, weight 1.0, as the paper)")
+    surface_blend: FloatProperty(
+        name="Surface Blend", default=0.0, min=0.0, max=3.0,
+        description="Blend every link surface into its neighbours (webs included) over "
+                    "this many link widths along the surface (0: rigid, as the paper; "
+                    "not together with Joint Blend)")
 
     @classmethod
     def poll(cls, context):
@@ -357,6 +373,7 @@ class HANDRIG_OT_build_skin(bpy.types.Operator):
                               use_subsurf=self.use_subsurf,
                               use_preserve_volume=self.use_preserve_volume,
                               joint_blend=self.joint_blend,
+                              surface_blend=self.surface_blend,
                               report=lambda m: self.report({"INFO"}, m))
         except HandRigError as exc:
             self.report({"ERROR"}, str(exc))

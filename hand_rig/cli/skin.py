@@ -48,6 +48,10 @@ def add_arguments(parser):
     parser.add_argument("--joint-blend", type=float, default=0.0,
                         help="blend the weights across moving joints over this many link "
                              "widths (default 0: rigid link surfaces, as the paper)")
+    parser.add_argument("--surface-blend", type=float, default=0.0,
+                        help="blend the weights over the surface between neighbouring links "
+                             "(webs, thenar, joints) over this many link widths (default 0: "
+                             "rigid, as the paper); not together with --joint-blend")
     parser.add_argument("--figures", metavar="DIR", default=None,
                         help="also render the docs pictures (scans, cloud, wireframe, "
                              "shaded, deformed) into DIR")
@@ -66,7 +70,7 @@ def write_mesh(path, mesh, weights=None):
         comment per vertex).
     mesh : SkinMesh
     weights : tuple, optional
-        ``(links (V, 2), weights (V, 2))``: written to ``.npz`` as ``weight_links`` and
+        ``(links (V, K), weights (V, K))``: written to ``.npz`` as ``weight_links`` and
         ``weights``.
     """
     from ..core.skin.io import save_npz, write_ply
@@ -115,22 +119,29 @@ def run(args):
     if Path(args.out).suffix.lower() not in (".npz", ".ply", ".obj"):
         raise HandRigError(f"unknown output format {Path(args.out).suffix!r}; expected .npz, "
                            ".ply or .obj", where="--out")
+    if args.joint_blend and args.surface_blend:
+        raise HandRigError("give --joint-blend or --surface-blend, not both",
+                           where="--surface-blend")
     thr = None if args.platform_threshold_mm is None else args.platform_threshold_mm * 1e-3
     res = build_skin(args.palmar, args.dorsal, args.skeleton, units=args.units,
                      sections=args.sections, ring=args.ring, palm_ring=args.palm_ring,
                      mode="perpendicular" if args.perpendicular else "paper",
                      platform_threshold_m=thr, marker_tolerance_m=args.marker_tolerance_mm
                      * 1e-3, report=lambda msg: print(msg, file=sys.stderr))
-    from ..core.skin.weights import joint_weights
+    from ..core.skin.weights import joint_weights, surface_weights
 
-    weights = joint_weights(res.mesh, res.skeleton, args.joint_blend)
+    if args.surface_blend:
+        weights = surface_weights(res.mesh, res.skeleton, args.surface_blend)
+    else:
+        weights = joint_weights(res.mesh, res.skeleton, args.joint_blend)
     summary = dict(res.summary)
     if args.truth:
         from ..core.skin.quality import assess
         from ..core.skin.scanner import load_truth
 
         summary["quality"] = assess(res.mesh, res.skeleton, load_truth(args.truth),
-                                    joint_blend=args.joint_blend)
+                                    joint_blend=args.joint_blend,
+                                    surface_blend=args.surface_blend)
     write_mesh(args.out, res.mesh, weights)
     if args.figures:
         from ..core.skin.io import load_scan

@@ -24,6 +24,7 @@ How it is fast and still exact:
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 import scipy.linalg
@@ -169,6 +170,8 @@ class PinnedSolver:
         self.c[self.F] = self.c0
         self.pin_lo = model.min_deg[self.P]
         self.pin_hi = model.max_deg[self.P]
+        # Plain-Python copies for solve_checked's per-frame path (no small numpy calls).
+        self.pin_rows = tuple(zip(self.P.tolist(), self.pin_lo.tolist(), self.pin_hi.tolist()))
         self.sw = strength * model.w
         # Energy as a sum of squares: J = 1/2 |A_s theta + b_s|^2 with the weights folded in.
         sq = np.sqrt(self.sw)
@@ -177,6 +180,7 @@ class PinnedSolver:
         # Limits over all 25 DOFs, open for the pinned ones (a cheap feasibility test).
         self.lo_full = np.where(self.pinned, -np.inf, model.min_deg)
         self.hi_full = np.where(self.pinned, np.inf, model.max_deg)
+        self.limit_rows = tuple(zip(self.lo_full.tolist(), self.hi_full.tolist()))
         # Torques on pinned DOFs do nothing: the same map with those rows zeroed lets
         # a batch use the caller's torque array as it is (no copy).
         self.M_tau = self.M.copy()
@@ -472,9 +476,29 @@ def solve_single(model, torques, pins, use_limits, strength):
     else:
         solver = _solver(model, frozenset(), strength)
         warnings = []
+    return _finish(model, solver, x, warnings, use_limits, strength)
+
+
+_NO_ACTIVE = np.zeros(_N, dtype=bool)
+_NO_ACTIVE.flags.writeable = False
+
+
+def _outside(theta, limit_rows):
+    """Whether a free DOF of ``theta`` (a list) is outside its limits.
+
+    A Python loop: cheaper than four small numpy calls for 25 values.
+    """
+    for v, (lo, hi) in zip(theta, limit_rows):
+        if v < lo or v > hi:
+            return True
+    return False
+
+
+def _finish(model, solver, x, warnings, use_limits, strength):
+    """Solve for the free DOFs of ``x`` (torques, pinned angles in place) and package."""
     theta = x @ solver.M + solver.c
     active = _NO_ACTIVE
-    if use_limits and ((theta < solver.lo_full).any() or (theta > solver.hi_full).any()):
+    if use_limits and _outside(theta.tolist(), solver.limit_rows):
         free, act = solver.box_single(theta[solver.F])
         theta[solver.F] = free
         active = np.zeros(_N, dtype=bool)
@@ -486,8 +510,54 @@ def solve_single(model, torques, pins, use_limits, strength):
     return PostureResult(model, theta, energy, warnings, solver.pinned_names, strength, active)
 
 
-_NO_ACTIVE = np.zeros(_N, dtype=bool)
-_NO_ACTIVE.flags.writeable = False
+def solve_checked(model, torques, pins, use_limits, strength):
+    """Fast path of :func:`solve_single` for inputs a caller has already checked.
+
+    For per-frame callers (the Blender live solve): it skips the conversions and checks
+    that :func:`solve_single` makes on arbitrary input, and gives the same result, bit
+    for bit. Pinned angles are still checked (anything unusual goes through
+    :func:`solve_single`, which raises the same named errors).
+
+    Parameters
+    ----------
+    model : PostureModel
+        The model.
+    torques : list of float
+        The 25 direct torques, SPEC DOF order, all finite (not checked).
+    pins : dict
+        DOF name -> given angle in degrees (may be empty); names must be DOF names.
+    use_limits : bool
+        Keep free DOFs inside their limits.
+    strength : float
+        Scale on the rule weights, finite and >= 0 (not checked).
+
+    Returns
+    -------
+    PostureResult
+    """
+    if len(torques) != _N:
+        raise HandRigError(f"expected {_N} torques; got {len(torques)}", where="torques")
+    solver = _solver(model, frozenset(pins), strength)
+    warnings = []
+    if solver.P.size:
+        try:
+            values = [float(pins[n]) for n in solver.pinned_names]
+        except (TypeError, ValueError):
+            values = None
+        if values is None or not math.isfinite(sum(values)):
+            return solve_single(model, torques, pins, use_limits, strength)  # raises
+        x = list(torques)
+        outside = False
+        for (k, lo, hi), v in zip(solver.pin_rows, values):
+            x[k] = v
+            if v < lo or v > hi:
+                outside = True
+        if outside:
+            warnings = _pin_warnings(model, solver, np.array(values))
+        x = np.array(x, dtype=np.float64)
+    else:
+        x = np.array(torques, dtype=np.float64)
+    return _finish(model, solver, x, warnings, use_limits, strength)
 
 
 def _is_number(v):

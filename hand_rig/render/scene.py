@@ -12,14 +12,20 @@ weight 1 (the paper's rigid per-link surfaces, §4.3), built here only for rende
 Passes (docs/pipelines.md):
 
 ``image``  PNG (RGB 8 bit) of the configured engine.
-``depth``  multi-layer OpenEXR (32-bit float, uncompressed) with ``ViewLayer.Depth.Z``:
+``depth``  multi-layer OpenEXR (32-bit float, uncompressed, one interleaved part) with
+           ``ViewLayer.Depth.Z``:
            planar distance along the camera axis in metres (1e10 = background).
 ``mask``   8-bit grey PNG: ``0`` background, ``k + 1`` for link ``k`` of ``LINK_NAMES``
            (``carpus`` = 1 … ``little.distal`` = 20), rendered by a second, flat-colour
            WORKBENCH pass without anti-aliasing.
 
-Depth is always rendered (it decides each keypoint's visibility); its file is kept
-only when asked for.
+Depth is always rendered (it decides each keypoint's visibility). When the ``depth`` pass
+is not asked for, it goes to one scratch file per process (in ``/dev/shm`` where there is
+one), overwritten by every image and removed when the scene is garbage-collected or the
+process exits; a killed process's scratch file is removed by the next scene built on the
+machine. Only the keypoints' pixels are read back (``core.dataset.exr.read_exr_pixels``),
+from the same 32-bit file as a kept depth pass, so visibility does not depend on whether
+depth is kept.
 """
 
 from __future__ import annotations
@@ -29,13 +35,14 @@ import math
 import os
 import tempfile
 import time
+import weakref
 from pathlib import Path
 
 import bpy
 import numpy as np
 
-from ..core.dataset.exr import read_exr
-from ..core.dataset.visibility import keypoint_tolerance, visibility
+from ..core.dataset.exr import read_exr_pixels
+from ..core.dataset.visibility import depth_pixels, keypoint_tolerance, visibility, visible_at
 from ..core.errors import HandRigError
 from ..core.fk import link_euler_deg
 from ..core.skeleton import LINK_NAMES, LINKS, Skeleton
@@ -48,6 +55,9 @@ MASK_ATTRIBUTE = "hand_rig_link_id"
 DEPTH_CHANNEL = "ViewLayer.Depth.Z"
 #: Seconds spent in Blender's image encoders (``save_render``) since the last reset.
 ENCODE_S = [0.0]
+#: Blender's PNG ``compression`` (0-100; 15 is zlib level 1) of the image and mask passes:
+#: 0 is only ~0.3 ms faster per 256² image and 9x larger (docs/pipelines.md).
+PNG_COMPRESSION = 15
 
 
 def engine_id(engine):
@@ -91,17 +101,17 @@ def _set_image_format(settings, kind):
             settings.file_format = "OPEN_EXR_MULTILAYER"
         settings.color_depth = "32"
         settings.exr_codec = "NONE"
-        return
-    if kind == "exr16":
-        _set_image_format(settings, "exr")
-        settings.color_depth = "16"
+        if hasattr(settings, "use_exr_interleave"):  # 5.x; 4.2 always writes one part
+            # One interleaved part, as 4.2 writes it: faster to write than 5.x's
+            # multi-part default (2.2 vs 3.5 ms at 256²) and readable by more tools.
+            settings.use_exr_interleave = True
         return
     if has_media:
         settings.media_type = "IMAGE"
     settings.file_format = "PNG"
     settings.color_mode = "BW" if kind == "grey" else "RGB"
     settings.color_depth = "8"
-    settings.compression = 15
+    settings.compression = PNG_COMPRESSION
 
 
 _UMASK = os.umask(0o022)
@@ -123,6 +133,80 @@ def _scratch_dir():
     return str(shm) if shm.is_dir() and os.access(shm, os.W_OK) else None
 
 
+#: File name prefix of the per-process depth scratch files (``PREFIX<pid>.<random>.exr``).
+SCRATCH_PREFIX = ".hand_rig_depth."
+
+
+def _pid_alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. another user's process
+        return True
+    return True
+
+
+def remove_stale_scratch(folder=None, min_age_s=60.0):
+    """Remove depth scratch files left by processes that no longer run (e.g. SIGKILLed).
+
+    A file is removed when the process id in its name does not run here and it was not
+    written for ``min_age_s`` (a live process rewrites its file for every image, so a
+    process of another PID namespace sharing the folder keeps its file).
+
+    Parameters
+    ----------
+    folder : str, optional
+        Default: the system's temporary folder.
+    min_age_s : float
+
+    Returns
+    -------
+    int
+        Number of files removed.
+    """
+    d = Path(folder or tempfile.gettempdir())
+    n = 0
+    now = time.time()
+    try:
+        found = list(d.glob(SCRATCH_PREFIX + "*.exr"))
+    except OSError:
+        return 0
+    for f in found:
+        try:
+            pid = int(f.name[len(SCRATCH_PREFIX):].split(".", 1)[0])
+        except ValueError:
+            continue
+        if pid == os.getpid() or _pid_alive(pid):
+            continue
+        try:
+            if now - f.stat().st_mtime >= min_age_s:
+                f.unlink()
+                n += 1
+        except OSError:
+            pass
+    return n
+
+
+def _unlink_if_owner(path, pid):
+    if os.getpid() == pid:  # not from a forked child's exit
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+
+
+def _save_render(scene, path, where):
+    """``save_render`` of the Render Result in the current image format (timed)."""
+    t0 = time.perf_counter()
+    try:
+        bpy.data.images["Render Result"].save_render(str(path), scene=scene)
+    except RuntimeError as exc:  # e.g. disk full, folder removed
+        raise HandRigError(f"Blender could not write the image: {str(exc).strip()}",
+                           where=str(where)) from None
+    ENCODE_S[0] += time.perf_counter() - t0
+
+
 def save_render_atomic(scene, path, kind):
     """Save the Render Result to ``path`` through a temporary file and a rename.
 
@@ -130,19 +214,12 @@ def save_render_atomic(scene, path, kind):
     ----------
     scene : bpy.types.Scene
     path : str or os.PathLike
-    kind : {"rgb", "grey", "exr", "exr16"}
-        ``exr16`` is the half-float EXR of the internal depth (visibility only).
+    kind : {"rgb", "grey", "exr"}
     """
     _set_image_format(scene.render.image_settings, kind)
     tmp = _tmp_beside(path)
     try:
-        t0 = time.perf_counter()
-        try:
-            bpy.data.images["Render Result"].save_render(tmp, scene=scene)
-        except RuntimeError as exc:  # e.g. disk full, folder removed
-            raise HandRigError(f"Blender could not write the image: {str(exc).strip()}",
-                               where=str(path)) from None
-        ENCODE_S[0] += time.perf_counter() - t0
+        _save_render(scene, tmp, path)
         if not os.path.getsize(tmp):
             raise HandRigError("Blender wrote an empty file (disk full?)", where=str(path))
         os.replace(tmp, path)
@@ -437,6 +514,10 @@ class RenderScene:
         self._tol = {s: keypoint_tolerance(k) for s, k in self.skeletons.items()}
         self.n_rendered = 0
         self._scratch = _scratch_dir()
+        self._scratch_path = None
+        self._scratch_pid = None
+        self._version = blender_version()
+        remove_stale_scratch(self._scratch)
 
     # -- construction (once) ------------------------------------------------------------
     def _add_hand(self, side, model, scan_skin):
@@ -492,6 +573,7 @@ class RenderScene:
         bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
         bsdf.inputs["Roughness"].default_value = 0.55
         self.bsdf = bsdf
+        self._base_color = bsdf.inputs["Base Color"]
         self.material = mat
         for skins in self.skins.values():
             for sk in skins:
@@ -519,6 +601,10 @@ class RenderScene:
         nt.links.new(mix.outputs[0], out.inputs["Surface"])
         self.scene.world = world
         self.world_amb, self.world_bg = amb, bg
+        # Constant parts, set once; set_background changes only the colour and ambient.
+        bg.inputs["Strength"].default_value = 1.0
+        amb.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+        self._bg_color, self._amb_strength = bg.inputs["Color"], amb.inputs["Strength"]
         self.set_background((0.2, 0.2, 0.2), 0.3)
 
     def _light(self):
@@ -576,17 +662,16 @@ class RenderScene:
     def set_skin(self, rgb):
         """Skin albedo (linear RGB in 0..1)."""
         col = (float(rgb[0]), float(rgb[1]), float(rgb[2]), 1.0)
-        self.bsdf.inputs["Base Color"].default_value = col
+        self._base_color.default_value = col
         self.material.diffuse_color = col
 
     def set_background(self, rgb, ambient):
         """Background seen by the camera (RGB) and ambient light strength."""
-        self.world_bg.inputs["Color"].default_value = (*map(float, rgb), 1.0)
-        self.world_bg.inputs["Strength"].default_value = 1.0
-        self.world_amb.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-        self.world_amb.inputs["Strength"].default_value = float(ambient)
-        self.scene.world.color = tuple(float(c) for c in rgb)  # WORKBENCH background
-        self._bg = tuple(float(c) for c in rgb)
+        bg = (float(rgb[0]), float(rgb[1]), float(rgb[2]))
+        self._bg_color.default_value = (*bg, 1.0)
+        self._amb_strength.default_value = float(ambient)
+        self.scene.world.color = bg  # WORKBENCH background
+        self._bg = bg
 
     def set_light(self, matrix_world, strength):
         """Sun orientation (its -Z points at the hand) and strength."""
@@ -681,28 +766,34 @@ class RenderScene:
         if "image" in paths:
             save_render_atomic(sc, paths["image"], "rgb")
         depth_path = paths.get("depth")
-        keep = depth_path is not None
-        if not keep:
-            fd, depth_path = tempfile.mkstemp(prefix=".hand_rig_depth.", suffix=".exr",
-                                              dir=self._scratch)
-            os.close(fd)
-        try:
-            save_render_atomic(sc, depth_path, "exr" if keep else "exr16")
-            depth = read_exr(depth_path, (DEPTH_CHANNEL,))[DEPTH_CHANNEL]
-        finally:
-            if not keep:
-                try:
-                    os.unlink(depth_path)
-                except OSError:
-                    pass
+        if depth_path is not None:
+            save_render_atomic(sc, depth_path, "exr")
+        else:  # only we read it, right away: no temporary name needed
+            depth_path = self._depth_scratch()
+            _set_image_format(sc.render.image_settings, "exr")
+            _save_render(sc, depth_path, depth_path)
         uv, xyz = camera.project(keypoints_world)
-        vis = visibility(xyz, uv, depth, self._tol[self._side] * scale)
+        w, h = self.settings["resolution"]
+        ok, row, col = depth_pixels(xyz, uv, (h, w))
+        seen = read_exr_pixels(depth_path, DEPTH_CHANNEL, row, col)
+        vis = visible_at(xyz, ok, seen, self._tol[self._side] * scale)
         if "mask" in paths:
             engine_s += self._render_mask(paths["mask"])
         self.n_rendered += 1
-        return {"visible": vis.tolist(), "blender_version": blender_version(),
+        return {"visible": vis.tolist(), "blender_version": self._version,
                 "engine": self.settings["engine"], "engine_s": engine_s,
                 "encode_s": ENCODE_S[0]}
+
+    def _depth_scratch(self):
+        """Depth scratch file of this process (made on first use, again after a fork)."""
+        pid = os.getpid()
+        if self._scratch_path is None or self._scratch_pid != pid:
+            fd, path = tempfile.mkstemp(prefix=f"{SCRATCH_PREFIX}{pid}.", suffix=".exr",
+                                        dir=self._scratch)
+            os.close(fd)
+            self._scratch_path, self._scratch_pid = path, pid
+            weakref.finalize(self, _unlink_if_owner, path, pid)
+        return self._scratch_path
 
     def _render_mask(self, path):
         sc = self.scene

@@ -164,6 +164,53 @@ def test_cycles_render_with_few_samples(bpy_module, tmp_path):
     assert img[..., :3].std() > 0.01
 
 
+def test_visibility_does_not_depend_on_keeping_the_depth_pass(bpy_module, tmp_path):
+    import gc
+
+    from hand_rig.render.dataset import DatasetRenderer
+    from hand_rig.render.scene import SCRATCH_PREFIX
+
+    vis = {}
+    for passes in (["image"], ["image", "depth"]):
+        cfg = parse_config({"render": {"resolution": [40, 32], "passes": passes}})
+        r = DatasetRenderer(cfg, PostureModel.default())
+        out = tmp_path / "_".join(passes)
+        generate(out, count=6, seed=8, config=cfg, renderer=r)
+        vis[len(passes)] = [json.loads((out / f"annotations/00000/00000000{k}.json")
+                                       .read_text())["visible"] for k in range(6)]
+        if passes == ["image"]:  # the internal depth: one scratch file, gone with the scene
+            scratch = Path(r.scene._scratch_path)
+            assert scratch.name.startswith(f"{SCRATCH_PREFIX}{os.getpid()}.")
+            assert scratch.is_file() and not list(out.rglob("*.exr"))
+            del r
+            gc.collect()
+            assert not scratch.exists()
+    assert vis[1] == vis[2]
+    flags = sum(vis[1], [])
+    assert True in flags and False in flags
+
+
+def test_stale_depth_scratch_files_are_removed(bpy_module, tmp_path):
+    import time
+
+    from hand_rig.render.scene import SCRATCH_PREFIX, remove_stale_scratch
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead = int(gone.stdout)  # a process id that no longer runs
+    old = tmp_path / f"{SCRATCH_PREFIX}{dead}.abc.exr"
+    fresh = tmp_path / f"{SCRATCH_PREFIX}{dead}.def.exr"  # just written: may be in use
+    mine = tmp_path / f"{SCRATCH_PREFIX}{os.getpid()}.ghi.exr"
+    other = tmp_path / f"{SCRATCH_PREFIX}notapid.exr"
+    for f in (old, fresh, mine, other):
+        f.write_bytes(b"x")
+    t = time.time() - 3600
+    for f in (old, mine, other):
+        os.utime(f, (t, t))
+    assert remove_stale_scratch(str(tmp_path)) == 1
+    assert not old.exists() and fresh.exists() and mine.exists() and other.exists()
+
+
 def test_renders_are_deterministic_and_nothing_accumulates(bpy_module, tmp_path):
     from hand_rig.render.dataset import DatasetRenderer
 

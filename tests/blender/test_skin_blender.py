@@ -188,3 +188,29 @@ def test_joint_blend_weights(bpy_module, scene, placement):
     links, w = joint_weights(build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz",
                                         placement).mesh, placement, 1.0)
     assert two == pytest.approx(int(np.sum(w[:, 1] > 0)), rel=0.02)
+
+
+def test_surface_blend_weights(bpy_module, scene, placement):
+    """Surface blending writes the core's weights, several groups per vertex."""
+    from hand_rig.blender.skin_ops import build_skin_object, import_scans, placement_from_armature
+    from hand_rig.core.skin.weights import surface_weights
+
+    bpy = bpy_module
+    scans = import_scans(bpy.context, str(SAMPLE / "palmar.npz"))
+    arm = _hand(placement)
+    with pytest.raises(HandRigError, match="surface_blend: choose one of joint blend"):
+        build_skin_object(bpy.context, arm, scans, joint_blend=1.0, surface_blend=1.0)
+    assert not [o for o in bpy.data.objects if o.name.endswith(".skin")]
+    skin = build_skin_object(bpy.context, arm, scans, surface_blend=1.0)
+    sk = placement_from_armature(arm)  # the placement the object was built with
+    links, w = surface_weights(build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz",
+                                          sk).mesh, sk, 1.0)
+    names = list(placement.bone_names)
+    worst = 0.0
+    for v in skin.data.vertices:
+        got = {skin.vertex_groups[g.group].name: g.weight for g in v.groups}
+        want = {names[li]: wv for li, wv in zip(links[v.index], w[v.index]) if wv > 0}
+        assert set(got) == set(want)
+        worst = max(worst, max(abs(got[n] - want[n]) for n in want))
+    assert worst < 1e-6
+    assert max(len(v.groups) for v in skin.data.vertices) > 2

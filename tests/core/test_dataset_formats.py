@@ -11,10 +11,15 @@ import pytest
 from hand_rig.core import PostureModel, Skeleton, keypoints
 from hand_rig.core.dataset import export, generate, parse_config
 from hand_rig.core.dataset.camera import Camera, framing_distance, look_at, sphere_direction
-from hand_rig.core.dataset.exr import read_exr
+from hand_rig.core.dataset.exr import read_exr, read_exr_pixels
 from hand_rig.core.dataset.progress import Progress, rss_mb
 from hand_rig.core.dataset.sequence import load_sequence, parse_sequence
-from hand_rig.core.dataset.visibility import keypoint_tolerance, visibility
+from hand_rig.core.dataset.visibility import (
+    depth_pixels,
+    keypoint_tolerance,
+    visibility,
+    visible_at,
+)
 from hand_rig.core.errors import HandRigError
 from hand_rig.core.skeleton import DOF_NAMES
 
@@ -167,6 +172,21 @@ def test_visibility_against_a_depth_map():
     assert vis.tolist() == [True, False, True, False, False]
 
 
+def test_visibility_in_two_steps_is_the_same_test():
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.5, 2.0, (12, 16)).astype(np.float32)
+    xyz = np.column_stack([np.zeros(40), np.zeros(40), rng.uniform(-0.5, 2.5, 40)])
+    uv = rng.uniform(-3, 19, (40, 2))
+    uv[:3] = np.nan
+    tol = rng.uniform(0.0, 0.3, 40)
+    ok, row, col = depth_pixels(xyz, uv, depth.shape)
+    assert (0 <= row).all() and (row < 12).all() and (0 <= col).all() and (col < 16).all()
+    assert not ok[:3].any() and ok.any() and not ok.all()
+    two = visible_at(xyz, ok, depth[row, col], tol)
+    assert two.tolist() == visibility(xyz, uv, depth, tol).tolist()
+    assert two.any() and not two.all()
+
+
 def test_keypoint_tolerance_is_the_link_width():
     sk = Skeleton.default()
     tol = keypoint_tolerance(sk, scale=2.0)
@@ -244,6 +264,49 @@ def test_exr_reader(tmp_path, multipart):
     out = read_exr(p)
     assert np.array_equal(out["ViewLayer.Depth.Z"], z) and np.array_equal(out["A"], 2 * z)
     assert list(read_exr(p, ("A",))) == ["A"]
+
+
+@pytest.mark.parametrize("multipart", [False, True])
+def test_exr_pixels_are_those_of_the_whole_read(tmp_path, multipart):
+    rng = np.random.default_rng(1)
+    z = rng.uniform(0, 5, (7, 9)).astype(np.float32)
+    p = tmp_path / "d.exr"
+    p.write_bytes(_exr(9, 7, {"ViewLayer.Depth.Z": z, "A": z * 2, "Z0": z + 1}, multipart))
+    rows, cols = rng.integers(0, 7, 30), rng.integers(0, 9, 30)
+    rows[:2], cols[:2] = (0, 6), (0, 8)  # the corners
+    full = read_exr(p)
+    for name in ("ViewLayer.Depth.Z", "A", "Z0"):
+        got = read_exr_pixels(p, name, rows, cols)
+        assert got.dtype == np.float32 and np.array_equal(got, full[name][rows, cols])
+    grid = read_exr_pixels(p, "A", rows.reshape(5, 6), cols.reshape(5, 6))
+    assert grid.shape == (5, 6) and np.array_equal(grid, full["A"][rows, cols].reshape(5, 6))
+    assert read_exr_pixels(p, "A", [], []).shape == (0,)
+
+
+def test_exr_pixel_reader_errors(tmp_path):
+    p = tmp_path / "x.exr"
+    good = _exr(3, 2, {"Z": np.arange(6, dtype=np.float32).reshape(2, 3)})
+    p.write_bytes(good)
+    with pytest.raises(HandRigError, match=r"x\.exr: no channel 'Q'"):
+        read_exr_pixels(p, "Q", [0], [0])
+    with pytest.raises(HandRigError, match=r"pixel outside the 3 x 2 OpenEXR data window"):
+        read_exr_pixels(p, "Z", [2], [0])
+    with pytest.raises(HandRigError, match=r"pixel outside"):
+        read_exr_pixels(p, "Z", [0], [-1])
+    p.write_bytes(good[:-6])  # the last row cut short
+    with pytest.raises(HandRigError, match="truncated"):
+        read_exr_pixels(p, "Z", [1], [0])
+    assert read_exr_pixels(p, "Z", [0], [2]).tolist() == [2.0]  # an intact row still reads
+    bad = bytearray(good)
+    bad[-(8 + 12):-12] = struct.pack("<ii", 0, 12)  # row 1 claims to be row 0
+    p.write_bytes(bytes(bad))
+    with pytest.raises(HandRigError, match="inconsistent OpenEXR scanline"):
+        read_exr_pixels(p, "Z", [1], [1])
+    p.write_bytes(b"")
+    with pytest.raises(HandRigError, match="not an OpenEXR file"):
+        read_exr_pixels(p, "Z", [0], [0])
+    with pytest.raises(HandRigError, match="cannot read file"):
+        read_exr_pixels(tmp_path / "missing.exr", "Z", [0], [0])
 
 
 def test_exr_reader_errors(tmp_path):

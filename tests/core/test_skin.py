@@ -112,6 +112,7 @@ def test_motion_figures_reported(sample_result):
         m = q["motion"][pose]
         assert m["boundary_loops"] == 1
         assert m["max_stretch"] >= m["p99_stretch"] >= 1.0
+        assert m["edges_over_2"] > 0 and len(m["worst_edge"]["links"]) == 2
 
 
 def test_other_hand_meets_targets(other_hand):
@@ -213,6 +214,25 @@ def test_cli_skin_writes_mesh_with_labels(tmp_path, capsys, ext):
         assert text.count("\nv ") == n and "g index.distal" in text
 
 
+def test_cli_surface_blend_writes_normalised_weights(tmp_path, capsys):
+    args = ["skin", "--palmar", str(SAMPLE / "palmar.npz"), "--dorsal",
+            str(SAMPLE / "dorsal.npz"), "--skeleton", str(SAMPLE / "skeleton.json")]
+    out = tmp_path / "skin.npz"
+    assert main(args + ["--out", str(out), "--surface-blend", "1.0"]) == 0
+    capsys.readouterr()
+    with np.load(out, allow_pickle=False) as d:
+        w, links = d["weights"], d["weight_links"]
+        assert w.shape == links.shape and w.shape[1] >= 2
+        assert np.allclose(w.sum(axis=1), 1.0, atol=1e-6)
+        assert np.all(links[:, 0] == d["labels"])  # own label first, largest weight
+        assert (w[:, 1] > 0).mean() > 0.5  # most vertices blend with a neighbour
+    bad = tmp_path / "bad.npz"
+    assert main(args + ["--out", str(bad), "--surface-blend", "1", "--joint-blend", "1"]) == 2
+    assert "--surface-blend: give --joint-blend or --surface-blend, not both" in \
+        capsys.readouterr().err
+    assert not bad.exists()
+
+
 def test_cli_generate_scans(tmp_path, capsys):
     rc = main(["generate-scans", "--out", str(tmp_path), "--size", "40", "--seed", "5",
                "--truth-spacing-mm", "4"])
@@ -246,3 +266,66 @@ def test_joint_blend_weights_spread_the_bend(sample_result):
         assert soft[pose]["p99_stretch"] < rigid[pose]["p99_stretch"]
     with pytest.raises(HandRigError, match="joint_blend: must be between 0 and 3"):
         joint_weights(mesh, sk, 5.0)
+
+
+def test_surface_weights_blend_the_webs(sample_result):
+    """Surface blending: a partition of unity over the surface that closes the web tears."""
+    from hand_rig.core.errors import HandRigError
+    from hand_rig.core.skeleton import LINKS
+    from hand_rig.core.skin.quality import stretch
+    from hand_rig.core.skin.weights import mesh_edges, surface_weights
+
+    res, _, _ = sample_result
+    mesh, sk = res.mesh, res.skeleton
+    links, w = surface_weights(mesh, sk, 0.0)
+    assert np.all(links[:, 0] == mesh.labels) and np.all(w[:, 0] == 1.0)
+    links, w = surface_weights(mesh, sk)
+    assert np.allclose(w.sum(axis=1), 1.0) and np.all(w >= 0)
+    assert np.all(np.diff(w, axis=1) <= 1e-12)
+    # Every vertex keeps its own link as its largest weight; links in a row are distinct.
+    assert np.all(links[:, 0] == mesh.labels) and np.all(w[:, 0] > w[:, 1])
+    used = w > 0
+    for row, keep in zip(links, used):
+        assert len(set(row[keep])) == keep.sum()
+    # Link interiors stay rigid (the paper's surfaces), the rest is blended.
+    assert 0.05 < np.mean(w[:, 0] == 1.0) < 0.9
+    # Both ends of an edge shared by two link surfaces move with both links, and
+    # siblings blend too (the webs): index/middle proximal, thumb/index metacarpal.
+    e = mesh_edges(mesh.faces)
+    cross = e[mesh.labels[e[:, 0]] != mesh.labels[e[:, 1]]]
+    width = np.array([sk.link_width(n) for n in LINK_NAMES])
+    length = np.linalg.norm(mesh.vertices[cross[:, 0]] - mesh.vertices[cross[:, 1]], axis=1)
+    reach = np.minimum(width[mesh.labels[cross[:, 0]]], width[mesh.labels[cross[:, 1]]])
+    assert np.mean(length < reach) > 0.98  # (a few long zip edges at the branching)
+    for a, b in cross[length < reach]:
+        for v, other in ((a, mesh.labels[b]), (b, mesh.labels[a])):
+            assert other in links[v][used[v]]
+    pairs = {tuple(sorted((int(mesh.labels[a]), int(mesh.labels[b])))) for a, b in cross}
+    sib = {(a, b) for a, b in pairs if LINKS[a].parent != b and LINKS[b].parent != a}
+    assert sib, "expected web edges between sibling links"
+    rigid = stretch(mesh, sk)
+    soft = stretch(mesh, sk, weights=(links, w))
+    for pose in ("fist", "spread"):
+        # The web tears (10-20x) are gone; the largest edges stay near 2x (docs/skin.md).
+        assert rigid[pose]["max_stretch"] > 5.0
+        assert soft[pose]["max_stretch"] < 3.0
+        assert soft[pose]["p99_stretch"] < 2.0
+        assert soft[pose]["boundary_loops"] == 1
+        worst = soft[pose]["worst_edge"]
+        assert set(worst["links"]) <= set(LINK_NAMES) and worst["rest_mm"] > 0
+    with pytest.raises(HandRigError, match="surface_blend: must be between 0 and 3"):
+        surface_weights(mesh, sk, -1.0)
+
+
+def test_surface_weights_on_the_other_hand(other_hand):
+    from hand_rig.core.skin.quality import stretch
+    from hand_rig.core.skin.weights import surface_weights
+
+    pal, dor = _scans(other_hand)
+    sk = Skeleton.from_placement(other_hand["skeleton"])
+    mesh = build_skin(pal, dor, sk).mesh
+    soft = stretch(mesh, sk, weights=surface_weights(mesh, sk))
+    rigid = stretch(mesh, sk)
+    for pose in ("fist", "spread"):
+        assert soft[pose]["max_stretch"] < 3.0 < rigid[pose]["max_stretch"]
+        assert soft[pose]["p99_stretch"] < 2.0

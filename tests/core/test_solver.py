@@ -217,3 +217,37 @@ def test_bad_solve_input(kwargs, match):
 def test_bad_batch_input(args, match):
     with pytest.raises(HandRigError, match=match):
         MODEL.solve_batch(*args)
+
+
+@settings(max_examples=60, deadline=None)
+@given(pins=pin_sets, data=st.data(), use_limits=st.booleans(),
+       strength=st.sampled_from([1.0, 0.0, 0.25, 3.0]))
+def test_checked_entry_equals_solve_bit_for_bit(pins, data, use_limits, strength):
+    """The live solve's lean entry gives exactly what ``PostureModel.solve`` gives."""
+    tau = [data.draw(torque_values) for _ in range(N)]
+    given_ = {n: data.draw(st.floats(-60, 150, allow_nan=False)) for n in sorted(pins)}
+    want = MODEL.solve(torques=tau, pins=given_ or None, use_limits=use_limits,
+                       strength=strength)
+    got = solver_mod.solve_checked(MODEL, tau, given_, use_limits, strength)
+    np.testing.assert_array_equal(got.angles, want.angles)
+    assert got.energy == want.energy
+    assert got.warnings == want.warnings
+    assert got.pinned == want.pinned
+    assert got.at_limit == want.at_limit
+    assert got.inner_torques == want.inner_torques
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), "ten"])
+def test_checked_entry_names_a_bad_pin_as_solve_does(value):
+    pins = {"index.mcp.flex": 10.0, "ring.pip.flex": value}
+    with pytest.raises(HandRigError) as want:
+        MODEL.solve(pins=pins)
+    with pytest.raises(HandRigError) as got:
+        solver_mod.solve_checked(MODEL, [0.0] * N, pins, True, 1.0)
+    assert str(got.value) == str(want.value)
+    assert "pins.ring.pip.flex" in str(got.value)
+
+
+def test_checked_entry_rejects_a_wrong_torque_count():
+    with pytest.raises(HandRigError, match="expected 25 torques"):
+        solver_mod.solve_checked(MODEL, [0.0] * (N - 1), {}, True, 1.0)

@@ -7,6 +7,7 @@ library: the visibility of each keypoint is tested against this depth.
 
 from __future__ import annotations
 
+import mmap
 import struct
 
 import numpy as np
@@ -65,6 +66,43 @@ def _channels(raw):
     return out
 
 
+def _parts(buf, where):
+    """Checked parts of an uncompressed scanline file.
+
+    Returns
+    -------
+    list of tuple
+        Per part ``(table_pos, chans, width, height, y0)``: the position of its line
+        offset table, its channels ``(name, pixel_type, xs, ys)`` in file order (sorted by
+        name), its data window size and first row.
+    bool
+        Multi-part file (chunks carry a part number).
+    """
+    parts, pos, multi = _headers(buf, where)
+    out = []
+    for attrs in parts:
+        if attrs.get("compression", ("", b"\x00"))[1][:1] != b"\x00":
+            raise HandRigError("compressed OpenEXR files are not supported (write them with "
+                               "exr_codec='NONE')", where=where)
+        if "channels" not in attrs or "dataWindow" not in attrs:
+            raise HandRigError("OpenEXR header lacks channels or dataWindow", where=where)
+        if attrs.get("type", ("", b"scanlineimage"))[1].rstrip(b"\0") != b"scanlineimage":
+            raise HandRigError("only scanline OpenEXR parts are supported", where=where)
+        x0, y0, x1, y1 = struct.unpack("<iiii", attrs["dataWindow"][1][:16])
+        chans = sorted(_channels(attrs["channels"][1]), key=lambda c: c[0])
+        width, height = x1 - x0 + 1, y1 - y0 + 1
+        if width <= 0 or height <= 0 or any(c[2] != 1 or c[3] != 1 for c in chans):
+            raise HandRigError("unsupported OpenEXR data window or channel sampling",
+                               where=where)
+        if any(c[1] not in _PIXEL_DTYPES for c in chans):
+            raise HandRigError("unknown OpenEXR pixel type", where=where)
+        out.append((pos, chans, width, height, y0))
+        pos += 8 * height
+    if pos > len(buf):
+        raise HandRigError("truncated OpenEXR file", where=where)
+    return out, multi
+
+
 def read_exr(path, channels=None):
     """Read the channels of an uncompressed scanline OpenEXR file.
 
@@ -85,6 +123,10 @@ def read_exr(path, channels=None):
     ------
     HandRigError
         Not an OpenEXR file, compressed, tiled, or truncated.
+
+    See Also
+    --------
+    read_exr_pixels : a few pixels of one channel, without reading the whole file.
     """
     where = str(path)
     try:
@@ -92,27 +134,10 @@ def read_exr(path, channels=None):
             buf = fh.read()
     except OSError as exc:
         raise HandRigError(f"cannot read file: {exc.strerror}", where=where) from None
-    parts, pos, multi = _headers(buf, where)
+    parts, multi = _parts(buf, where)
     out = {}
-    tables = []
-    for attrs in parts:
-        if attrs.get("compression", ("", b"\x00"))[1][:1] != b"\x00":
-            raise HandRigError("compressed OpenEXR files are not supported (write them with "
-                               "exr_codec='NONE')", where=where)
-        if "channels" not in attrs or "dataWindow" not in attrs:
-            raise HandRigError("OpenEXR header lacks channels or dataWindow", where=where)
-        if attrs.get("type", ("", b"scanlineimage"))[1].rstrip(b"\0") != b"scanlineimage":
-            raise HandRigError("only scanline OpenEXR parts are supported", where=where)
-        x0, y0, x1, y1 = struct.unpack("<iiii", attrs["dataWindow"][1][:16])
-        chans = sorted(_channels(attrs["channels"][1]), key=lambda c: c[0])
-        width, height = x1 - x0 + 1, y1 - y0 + 1
-        if width <= 0 or height <= 0 or any(c[2] != 1 or c[3] != 1 for c in chans):
-            raise HandRigError("unsupported OpenEXR data window or channel sampling",
-                               where=where)
-        offsets = np.frombuffer(buf, dtype="<u8", count=height, offset=pos)
-        pos += 8 * height
-        tables.append((offsets, chans, width, height, y0))
-    for offsets, chans, width, height, y0 in tables:
+    for table_pos, chans, width, height, y0 in parts:
+        offsets = np.frombuffer(buf, dtype="<u8", count=height, offset=table_pos)
         want = [(i, name) for i, (name, *_) in enumerate(chans)
                 if channels is None or name in channels]
         planes = {name: np.empty((height, width), np.float32) for _, name in want}
@@ -147,3 +172,89 @@ def read_exr(path, channels=None):
                 planes[name][y - y0] = row[f"c{i}"]
         out.update(planes)
     return out
+
+
+_STRUCT = {0: "<I", 1: "<e", 2: "<f"}
+
+
+def read_exr_pixels(path, channel, rows, cols):
+    """Read a few pixels of one channel of an uncompressed scanline OpenEXR file.
+
+    The file is memory-mapped and only its header, the offsets of the rows asked for and
+    the pixels themselves are read (the keypoint visibility test needs 21 depth values of
+    a whole depth pass). The values are exactly those of :func:`read_exr` at
+    ``[rows, cols]``, and the same checks apply to every row read.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (written by Blender with ``exr_codec = 'NONE'``).
+    channel : str
+        Channel name, e.g. ``"ViewLayer.Depth.Z"``.
+    rows, cols : array_like of int
+        Pixel positions, row 0 at the top of the data window; same shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        float32, the shape of ``rows``.
+
+    Raises
+    ------
+    HandRigError
+        Not an OpenEXR file, compressed, tiled, truncated, no such channel, or a pixel
+        outside the data window.
+    """
+    where = str(path)
+    rows = np.asarray(rows, dtype=np.int64)
+    cols = np.asarray(cols, dtype=np.int64)
+    if rows.shape != cols.shape:
+        raise ValueError("rows and cols must have the same shape")
+    try:
+        with open(path, "rb") as fh:
+            try:
+                buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+            except ValueError:  # an empty file cannot be mapped
+                buf = b""
+    except OSError as exc:
+        raise HandRigError(f"cannot read file: {exc.strerror}", where=where) from None
+    try:
+        return _pixels(buf, where, channel, rows, cols)
+    finally:
+        if isinstance(buf, mmap.mmap):
+            buf.close()
+
+
+def _pixels(buf, where, channel, rows, cols):
+    parts, multi = _parts(buf, where)
+    part = next((p for p in parts if any(c[0] == channel for c in p[1])), None)
+    if part is None:
+        raise HandRigError(f"no channel {channel!r} in the OpenEXR file", where=where)
+    table_pos, chans, width, height, y0 = part
+    names = [c[0] for c in chans]
+    if rows.size and (rows.min() < 0 or rows.max() >= height or cols.min() < 0
+                      or cols.max() >= width):
+        raise HandRigError(f"pixel outside the {width} x {height} OpenEXR data window",
+                           where=where)
+    k = names.index(channel)
+    row_size = width * sum(_PIXEL_DTYPES[c[1]].itemsize for c in chans)
+    before = width * sum(_PIXEL_DTYPES[c[1]].itemsize for c in chans[:k])
+    fmt = _STRUCT[chans[k][1]]
+    item = _PIXEL_DTYPES[chans[k][1]].itemsize
+    head = 12 if multi else 8
+    values = []
+    starts = {}
+    for r, c in zip(rows.reshape(-1).tolist(), cols.reshape(-1).tolist()):
+        start = starts.get(r)
+        if start is None:
+            (off,) = struct.unpack_from("<Q", buf, table_pos + 8 * r)
+            if off + head + row_size > len(buf):
+                raise HandRigError("truncated OpenEXR file", where=where)
+            y, size = struct.unpack_from("<ii", buf, off + head - 8)
+            if size != row_size or y != y0 + r:
+                raise HandRigError("truncated or inconsistent OpenEXR scanline", where=where)
+            start = starts[r] = off + head + before
+        values.append(struct.unpack_from(fmt, buf, start + item * c)[0])
+    # Through the file's own type, so the cast to float32 is read_exr's.
+    return np.asarray(values, dtype=_PIXEL_DTYPES[chans[k][1]]).astype(np.float32).reshape(
+        rows.shape)

@@ -5,8 +5,9 @@
   (coverage: every ground-truth sample to its nearest triangle, exactly).
 * Link labels: each vertex against the label of the nearest ground-truth sample.
 * Topology counts (see :func:`.section.mesh_topology`).
-* Continuity under motion: the mesh skinned rigidly (one link per vertex) with the
-  core forward kinematics; the largest edge stretch and the boundary loops per pose.
+* Continuity under motion: the mesh skinned with the core forward kinematics, rigidly
+  (one link per vertex, the paper) or with blended weights (:mod:`.weights`); the
+  largest edge stretch, where it is, and the boundary loops per pose.
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..fk import link_frames
-from ..skeleton import DOF_NAMES
+from ..skeleton import DOF_NAMES, LINK_NAMES
 from .section import mesh_topology
-from .weights import joint_weights
+from .weights import joint_weights, mesh_edges, surface_weights
 
 
 def sample_mesh(vertices, faces, n=60000, seed=0):
@@ -216,8 +217,9 @@ def deform(mesh, skeleton, joint_deg, weights=None):
     joint_deg : numpy.ndarray
         ``(25,)`` joint angles, degrees.
     weights : tuple, optional
-        ``(links (V, 2), weights (V, 2))`` from :func:`.weights.joint_weights`; default
-        rigid (each vertex with its label, weight 1.0).
+        ``(links (V, K), weights (V, K))`` from :func:`.weights.joint_weights` or
+        :func:`.weights.surface_weights`; default rigid (each vertex with its label,
+        weight 1.0).
 
     Returns
     -------
@@ -230,12 +232,12 @@ def deform(mesh, skeleton, joint_deg, weights=None):
         m = skin[mesh.labels]
     else:
         links, w = weights
-        m = skin[links[:, 0]] * w[:, 0, None, None] + skin[links[:, 1]] * w[:, 1, None, None]
+        m = np.einsum("vk,vkij->vij", w, skin[links])
     return np.einsum("vij,vj->vi", m[:, :3, :3], mesh.vertices) + m[:, :3, 3]
 
 
 def stretch(mesh, skeleton, poses=None, weights=None):
-    """Edge stretch and boundary loops of the rigidly skinned mesh in some poses.
+    """Edge stretch and boundary loops of the skinned mesh in some poses.
 
     Parameters
     ----------
@@ -244,17 +246,19 @@ def stretch(mesh, skeleton, poses=None, weights=None):
     poses : dict, optional
         Name -> ``(25,)`` degrees; default :func:`named_poses`.
     weights : tuple, optional
-        As for :func:`deform`.
+        As for :func:`deform`; default rigid (the paper).
 
     Returns
     -------
     dict
-        Per pose: ``max_stretch``, ``p99_stretch``, ``min_ratio``, ``boundary_loops``.
+        Per pose: ``max_stretch``, ``p99_stretch``, ``min_ratio`` (deformed / rest edge
+        length over every edge of the mesh, whatever its rest length), ``edges_over_2``
+        (edges stretched more than 2x), ``worst_edge`` (``links``: the link names of its
+        two vertices, ``rest_mm``) and ``boundary_loops``.
     """
     poses = named_poses() if poses is None else poses
     f = mesh.faces
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
-                  axis=0)
+    e = mesh_edges(f)
     rest = np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1)
     rest = np.maximum(rest, 1e-9)
     loops0 = mesh_topology(f, len(mesh.vertices))["boundary_loops"]
@@ -262,14 +266,18 @@ def stretch(mesh, skeleton, poses=None, weights=None):
     for name, q in poses.items():
         v = deform(mesh, skeleton, q, weights)
         ratio = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) / rest
+        w = int(np.argmax(ratio))
         out[name] = {"max_stretch": float(ratio.max()),
                      "p99_stretch": float(np.percentile(ratio, 99)),
                      "min_ratio": float(ratio.min()),
+                     "edges_over_2": int(np.sum(ratio > 2.0)),
+                     "worst_edge": {"links": [LINK_NAMES[int(mesh.labels[i])] for i in e[w]],
+                                    "rest_mm": float(rest[w] * 1e3)},
                      "boundary_loops": loops0}
     return out
 
 
-def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0):
+def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0):
     """All quality figures of a mesh (JSON-ready).
 
     Parameters
@@ -282,7 +290,11 @@ def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0):
     poses : dict, optional
         For :func:`stretch`.
     joint_blend : float
-        Weights for the motion figures (see :func:`.weights.joint_weights`); 0 = rigid.
+        Also the motion figures with :func:`.weights.joint_weights` (``motion_blended``);
+        0 = not reported.
+    surface_blend : float
+        Also the motion figures with :func:`.weights.surface_weights`
+        (``motion_surface``); 0 = not reported.
 
     Returns
     -------
@@ -302,4 +314,8 @@ def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0):
         out["motion_blended"] = stretch(mesh, skeleton, poses,
                                         joint_weights(mesh, skeleton, joint_blend))
         out["motion_blended"]["joint_blend"] = joint_blend
+    if surface_blend:
+        out["motion_surface"] = stretch(mesh, skeleton, poses,
+                                        surface_weights(mesh, skeleton, surface_blend))
+        out["motion_surface"]["surface_blend"] = surface_blend
     return out
