@@ -246,6 +246,11 @@ def test_blend_without_a_hand_rig_armature(bpy_module, tmp_path):
     with pytest.raises(HandRigError, match=r"nope\.blend: no such \.blend file"):
         RenderScene({"resolution": [8, 8], "engine": "WORKBENCH", "samples": 1,
                      "passes": ["image"], "transparent": False}, blend=tmp_path / "nope.blend")
+    junk = tmp_path / "junk.blend"
+    junk.write_bytes(b"this is not a blend file")
+    with pytest.raises(HandRigError, match=r"junk\.blend: cannot open"):
+        RenderScene({"resolution": [8, 8], "engine": "WORKBENCH", "samples": 1,
+                     "passes": ["image"], "transparent": False}, blend=junk)
 
 
 def test_blend_with_the_users_hand_and_skin(bpy_module, tmp_path):

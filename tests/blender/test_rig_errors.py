@@ -152,6 +152,9 @@ def test_model_text_not_json_or_not_text(two_hands, api):
     with pytest.raises(HandRigError, match=r"hand_rig_skeleton: .*missing joint centre "
                                            r"'wrist'"):
         api.solve_now(bad)
+    bad.data["hand_rig_skeleton"] = "{joints"
+    with pytest.raises(HandRigError, match=r"hand_rig_skeleton: not valid JSON"):
+        api.solve_now(bad)
 
 
 def test_non_hand_objects(scene, api, bpy_module):

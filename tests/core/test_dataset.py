@@ -222,6 +222,11 @@ def test_bad_count_or_seed(count, seed, msg):
 @pytest.mark.parametrize("doc, msg", [
     ({"camra": {}}, r"config: unknown field 'camra'"),
     ({"model": 5}, r"model: expected a model file path or null; got 5"),
+    ({"skin": {"tones": []}}, r"skin\.tones: expected a non-empty list of \[r, g, b\]"),
+    ({"skin": {"tones": [[0.5, 0.4]]}}, r"skin\.tones\[0\]: expected \[r, g, b\] in 0\.\.1"),
+    ({"render": {"resolution": 256}}, r"render\.resolution: expected \[width, height\]"),
+    ({"render": {"engine": 3}}, r"render\.engine: expected one of"),
+    ({"render": {"passes": "image"}}, r"render\.passes: expected a list of pass names"),
     ({"posture": {"pins": [0.5, 2]}}, r"posture\.pins: expected integer pin counts"),
     ({"posture": {"use_limits": 1}}, r"posture\.use_limits: expected true or false; got 1"),
     ({"background": {"min": [0.5, 0, 0], "max": [0.2, 1, 1]}},

@@ -352,3 +352,27 @@ def test_fig16_sample_file_is_the_demo_sequence():
     a, b = parse_sequence(doc), parse_sequence(FIG16)
     assert all(np.array_equal(a.pins[k], b.pins[k]) for k in a.pins)
     assert a.cameras == b.cameras and a.render == b.render
+
+
+def test_exr_reader_refuses_what_it_cannot_read(tmp_path):
+    import struct as st
+
+    p = tmp_path / "y.exr"
+    good = _exr(3, 2, {"Z": np.arange(6, dtype=np.float32).reshape(2, 3)})
+    p.write_bytes(b"PNG not an exr file")
+    with pytest.raises(HandRigError, match=r"y\.exr: not an OpenEXR file"):
+        read_exr(p)
+    tiled = bytearray(good)
+    tiled[4:8] = st.pack("<i", 2 | 0x200)
+    p.write_bytes(bytes(tiled))
+    with pytest.raises(HandRigError, match=r"only scanline OpenEXR files are supported"):
+        read_exr(p)
+    p.write_bytes(good[:-30])
+    with pytest.raises(HandRigError, match=r"y\.exr: truncated"):
+        read_exr(p)
+    half = bytearray(good)
+    i = half.index(b"Z\0") + 2  # the channel's pixel type: 2 = float; 7 is no EXR type
+    half[i:i + 4] = st.pack("<i", 7)
+    p.write_bytes(bytes(half))
+    with pytest.raises(HandRigError, match=r"unknown OpenEXR pixel type"):
+        read_exr(p)
