@@ -18,11 +18,9 @@ from .presets import PRESETS
 _BY_DIGIT = {d: [s for s in props.DOF_SLOTS if s.name.startswith(d + ".")] for d in DIGITS}
 
 
-class HANDRIG_PT_hand(bpy.types.Panel):
-    """Live solve settings, presets, bake and the unnaturalness J of the active hand"""
+class _HandPanel:
+    """Where the hand panels live and when they show (a mixin, not registered)"""
 
-    bl_idname = "HANDRIG_PT_hand"
-    bl_label = "Hand Rig"
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Hand Rig"
@@ -31,6 +29,13 @@ class HANDRIG_PT_hand(bpy.types.Panel):
     def poll(cls, context):
         """Shown for hand_rig armatures."""
         return props.is_hand(context.object)
+
+
+class HANDRIG_PT_hand(_HandPanel, bpy.types.Panel):
+    """Live solve settings, presets, bake and the unnaturalness J of the active hand"""
+
+    bl_idname = "HANDRIG_PT_hand"
+    bl_label = "Hand Rig"
 
     def draw(self, context):
         """Settings, J, presets, bake."""
@@ -69,20 +74,12 @@ def _energy(ob):
         return "-"
 
 
-class HANDRIG_PT_fingers(bpy.types.Panel):
+class HANDRIG_PT_fingers(_HandPanel, bpy.types.Panel):
     """Torque slider, pin toggle and current angle of every joint of the active hand"""
 
     bl_idname = "HANDRIG_PT_fingers"
     bl_label = "Joints"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Hand Rig"
     bl_parent_id = "HANDRIG_PT_hand"
-
-    @classmethod
-    def poll(cls, context):
-        """Shown for hand_rig armatures."""
-        return props.is_hand(context.object)
 
     def draw(self, context):
         """One box per finger."""

@@ -30,6 +30,7 @@ import numpy as np
 
 from .errors import HandRigError
 from .fk import euler_xyz_matrix
+from .jsonio import read_text
 from .skeleton import DOF_AXIS, DOF_LINK, DOF_NAMES, LINKS, POINT_NAMES, Skeleton
 
 log = logging.getLogger(__name__)
@@ -203,19 +204,7 @@ def check_units(angles, where, unit="deg"):
 def _read_table(path):
     """Header and rows of a CSV file (``#`` comment lines skipped)."""
     path = Path(path)
-    try:
-        size = path.stat().st_size
-    except OSError as exc:
-        raise HandRigError(f"cannot read file: {exc.strerror}", where=str(path)) from None
-    if size > MAX_CSV_BYTES:
-        raise HandRigError(f"file is {size} bytes; refusing files over {MAX_CSV_BYTES}",
-                           where=str(path))
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise HandRigError("not a UTF-8 text file", where=str(path)) from None
-    except OSError as exc:
-        raise HandRigError(f"cannot read file: {exc.strerror}", where=str(path)) from None
+    text = read_text(path, MAX_CSV_BYTES, encoding="utf-8-sig")
     lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines())
              if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:

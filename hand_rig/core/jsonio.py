@@ -33,23 +33,48 @@ def read_json(path, max_bytes=MAX_JSON_BYTES):
     HandRigError
         Missing, empty, too large, or not JSON.
     """
+    text = read_text(path, max_bytes)
+    if not text:
+        raise HandRigError("file is empty", where=str(path))
+    return loads_json(text, where=str(path))
+
+
+def read_text(path, max_bytes, encoding="utf-8"):
+    """Read a text file with errors that name the file; refuse it above ``max_bytes``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        File to read.
+    max_bytes : int
+        Files above this size are refused before being read.
+    encoding : str
+        Text encoding (``"utf-8-sig"`` also accepts a byte-order mark).
+
+    Returns
+    -------
+    str
+        The content (may be empty).
+
+    Raises
+    ------
+    HandRigError
+        Missing, unreadable, too large, or not text in ``encoding``.
+    """
     path = Path(path)
     try:
         size = path.stat().st_size
     except OSError as exc:
         raise HandRigError(f"cannot read file: {exc.strerror}", where=str(path)) from None
-    if size == 0:
-        raise HandRigError("file is empty", where=str(path))
     if size > max_bytes:
         raise HandRigError(f"file is {size} bytes; refusing files over {max_bytes} bytes",
                            where=str(path))
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding=encoding)
     except UnicodeDecodeError:
         raise HandRigError("not a UTF-8 text file", where=str(path)) from None
     except OSError as exc:
         raise HandRigError(f"cannot read file: {exc.strerror}", where=str(path)) from None
-    return loads_json(text, where=str(path))
 
 
 def loads_json(text, where=None):
