@@ -192,23 +192,6 @@ class PinnedSolver:
         self.tol = 1e-12 * max(1.0, self.scale)
         self._patterns = {}
 
-    # -- unconstrained --------------------------------------------------------------
-    def free_unconstrained(self, tau, theta_p):
-        """Unconstrained free angles, ``(..., |F|)``, for torques ``(..., 25)``.
-
-        Parameters
-        ----------
-        tau : numpy.ndarray
-            Direct torques, shape ``(..., 25)``.
-        theta_p : numpy.ndarray
-            Pinned angles, shape ``(..., |P|)``.
-
-        Returns
-        -------
-        numpy.ndarray
-        """
-        return tau[..., self.F] @ self.hinv + theta_p @ self.C.T + self.c0
-
     # -- active-set machinery ------------------------------------------------------
     def _pattern(self, key, active):
         """(S^-1, H_FF^-1[:, B], B) for an active pattern, cached."""
