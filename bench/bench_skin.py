@@ -49,12 +49,14 @@ def _blender_time(repeat):
         ctx = bpy.context
         scans = import_scans(ctx, str(SAMPLE / "palmar.npz"))
         arm = api.add_hand(skeleton=Skeleton.from_json(SAMPLE / "skeleton.json"))
-        extras = {0.0: [], 1.0: []}  # surface blend -> extra seconds per build
-        totals = {0.0: [], 1.0: []}
+        modes = {"rigid": {}, "surface": {"surface_blend": 1.0},
+                 "smooth": {"smooth_blend": 1.0}}
+        extras = {m: [] for m in modes}  # mode -> extra seconds per build
+        totals = {m: [] for m in modes}
 
         def build(blend):
             t = time.perf_counter()
-            ob = build_skin_object(ctx, arm, scans, use_subsurf=True, surface_blend=blend)
+            ob = build_skin_object(ctx, arm, scans, use_subsurf=True, **modes[blend])
             total = time.perf_counter() - t
             core = json.loads(ob["hand_rig_skin"])["times"]["total_s"]
             extras[blend].append(total - core)
@@ -63,7 +65,7 @@ def _blender_time(repeat):
             bpy.data.objects.remove(ob)
             bpy.data.meshes.remove(me)
 
-        for _ in range(repeat):  # interleaved: rigid, blended, rigid, blended, ...
+        for _ in range(repeat):  # interleaved: rigid, surface, smooth, rigid, ...
             for blend in extras:
                 build(blend)
     finally:
@@ -95,14 +97,19 @@ def run(quick=False):
                 "ok": ratio <= limit, "note": f"{big}x{big}: {tbig:.3f} s"})
     rows, _ = _blender_time(repeat)
     if rows is not None:
-        extra, note = rows[0.0]
+        extra, note = rows["rigid"]
         out.append({"name": "skin Blender object (vertex groups, modifiers)", "value": extra,
                     "unit": "s", "target": "<= 1 s", "baseline": None, "ok": extra <= 1.0,
                     "note": note})
-        soft, note = rows[1.0]
+        soft, note = rows["surface"]
         out.append({"name": "skin Blender object, surface blend 1.0 (weights + groups)",
                     "value": soft, "unit": "s", "target": "<= 1 s",
                     "baseline": f"rigid, same run: {extra:.3f} s", "ok": soft <= 1.0,
+                    "note": note})
+        smooth, note = rows["smooth"]
+        out.append({"name": "skin Blender object, smooth blend 1.0 (weights + groups)",
+                    "value": smooth, "unit": "s", "target": "<= 1 s",
+                    "baseline": f"rigid, same run: {extra:.3f} s", "ok": smooth <= 1.0,
                     "note": note})
     return out
 

@@ -171,7 +171,7 @@ def placement_from_armature(ob):
 
 def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpendicular=False,
                       use_subsurf=False, subsurf_levels=1, use_preserve_volume=True,
-                      joint_blend=0.0, surface_blend=0.0, report=None):
+                      joint_blend=0.0, surface_blend=0.0, smooth_blend=0.0, report=None):
     """Build the skin mesh of an armature from an imported scan cloud object.
 
     Parameters
@@ -197,6 +197,10 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
         Blend every link surface into its neighbours over the surface (link widths; see
         :func:`hand_rig.core.skin.weights.surface_weights`); 0 = rigid. Not together
         with ``joint_blend``.
+    smooth_blend : float
+        The surface blend (1 link width) diffused over this many median link widths
+        (see :func:`hand_rig.core.skin.weights.smooth_weights`; the lowest edge stretch);
+        0 = rigid. Not together with the other blends.
     report : callable, optional
         ``report(str)``.
 
@@ -206,7 +210,7 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
         The skin mesh, parented to the armature.
     """
     from ..core.skin.pipeline import build_skin
-    from ..core.skin.weights import joint_weights, surface_weights
+    from ..core.skin.weights import joint_weights, smooth_weights, surface_weights
 
     if not props.is_hand(armature):
         raise HandRigError("select a hand_rig armature to build the skin on",
@@ -218,6 +222,12 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
     if joint_blend and surface_blend:
         raise HandRigError("choose one of joint blend and surface blend, not both",
                            where="surface_blend")
+    if smooth_blend and (joint_blend or surface_blend):
+        raise HandRigError("choose smooth blend alone, not with joint or surface blend",
+                           where="smooth_blend")
+    if not (np.isfinite(smooth_blend) and 0.0 <= smooth_blend <= 3.0):
+        raise HandRigError(f"must be between 0 and 3; got {smooth_blend!r}",
+                           where="smooth_blend")
     cfg = json.loads(info)
     skel = placement_from_armature(armature)
     res = build_skin(cfg["palmar"], cfg["dorsal"], skel, units=cfg["units"],
@@ -226,11 +236,13 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
                      platform_threshold_m=cfg.get("platform_threshold_m"),
                      marker_tolerance_m=cfg.get("marker_tolerance_m", 2e-3), report=report)
     mesh = res.mesh
-    if surface_blend:
+    if smooth_blend:
+        links, weights = smooth_weights(mesh, skel, smooth_blend)
+    elif surface_blend:
         links, weights = surface_weights(mesh, skel, surface_blend)
     else:
         links, weights = joint_weights(mesh, skel, joint_blend)
-    rigid = not (joint_blend or surface_blend)
+    rigid = not (joint_blend or surface_blend or smooth_blend)
     me = new_mesh(f"{armature.name}.skin", mesh.vertices, mesh.faces)
     ob = None
     try:
@@ -349,6 +361,11 @@ class HANDRIG_OT_build_skin(bpy.types.Operator):
         description="Blend every link surface into its neighbours (webs included) over "
                     "this many link widths along the surface (0: rigid, as the paper; "
                     "not together with Joint Blend)")
+    smooth_blend: FloatProperty(
+        name="Smooth Blend", default=0.0, min=0.0, max=3.0,
+        description="Surface blend diffused over the skin over this many link widths, "
+                    "own bone kept largest: the least stretch (0: rigid, as the paper; "
+                    "1.0 recommended; not together with the other blends)")
 
     @classmethod
     def poll(cls, context):
@@ -374,6 +391,7 @@ class HANDRIG_OT_build_skin(bpy.types.Operator):
                               use_preserve_volume=self.use_preserve_volume,
                               joint_blend=self.joint_blend,
                               surface_blend=self.surface_blend,
+                              smooth_blend=self.smooth_blend,
                               report=lambda m: self.report({"INFO"}, m))
         except HandRigError as exc:
             self.report({"ERROR"}, str(exc))

@@ -52,6 +52,11 @@ def add_arguments(parser):
                         help="blend the weights over the surface between neighbouring links "
                              "(webs, thenar, joints) over this many link widths (default 0: "
                              "rigid, as the paper); not together with --joint-blend")
+    parser.add_argument("--smooth-blend", type=float, default=0.0,
+                        help="surface blend (1 link width) diffused over the mesh over this "
+                             "many median link widths, own link kept largest: the lowest "
+                             "edge stretch (default 0: rigid, as the paper; 1.0 "
+                             "recommended); not together with the other blends")
     parser.add_argument("--figures", metavar="DIR", default=None,
                         help="also render the docs pictures (scans, cloud, wireframe, "
                              "shaded, deformed) into DIR")
@@ -122,15 +127,24 @@ def run(args):
     if args.joint_blend and args.surface_blend:
         raise HandRigError("give --joint-blend or --surface-blend, not both",
                            where="--surface-blend")
+    if args.smooth_blend and (args.joint_blend or args.surface_blend):
+        raise HandRigError("give --smooth-blend alone, not with --joint-blend or "
+                           "--surface-blend", where="--smooth-blend")
+    if not (np.isfinite(args.smooth_blend) and 0.0 <= args.smooth_blend <= 3.0):
+        # Checked before the pipeline runs (the core checks it again, named smooth_blend).
+        raise HandRigError(f"must be between 0 and 3; got {args.smooth_blend!r}",
+                           where="--smooth-blend")
     thr = None if args.platform_threshold_mm is None else args.platform_threshold_mm * 1e-3
     res = build_skin(args.palmar, args.dorsal, args.skeleton, units=args.units,
                      sections=args.sections, ring=args.ring, palm_ring=args.palm_ring,
                      mode="perpendicular" if args.perpendicular else "paper",
                      platform_threshold_m=thr, marker_tolerance_m=args.marker_tolerance_mm
                      * 1e-3, report=lambda msg: print(msg, file=sys.stderr))
-    from ..core.skin.weights import joint_weights, surface_weights
+    from ..core.skin.weights import joint_weights, smooth_weights, surface_weights
 
-    if args.surface_blend:
+    if args.smooth_blend:
+        weights = smooth_weights(res.mesh, res.skeleton, args.smooth_blend)
+    elif args.surface_blend:
         weights = surface_weights(res.mesh, res.skeleton, args.surface_blend)
     else:
         weights = joint_weights(res.mesh, res.skeleton, args.joint_blend)
@@ -141,7 +155,8 @@ def run(args):
 
         summary["quality"] = assess(res.mesh, res.skeleton, load_truth(args.truth),
                                     joint_blend=args.joint_blend,
-                                    surface_blend=args.surface_blend)
+                                    surface_blend=args.surface_blend,
+                                    smooth_blend=args.smooth_blend)
     write_mesh(args.out, res.mesh, weights)
     if args.figures:
         from ..core.skin.io import load_scan

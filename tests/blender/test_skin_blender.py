@@ -214,3 +214,48 @@ def test_surface_blend_weights(bpy_module, scene, placement):
         worst = max(worst, max(abs(got[n] - want[n]) for n in want))
     assert worst < 1e-6
     assert max(len(v.groups) for v in skin.data.vertices) > 2
+
+
+def test_smooth_blend_weights_and_deformation(bpy_module, scene, placement):
+    """Smooth blending writes the core's weights; Blender deforms the skin as the core."""
+    from hand_rig.blender.skin_ops import build_skin_object, import_scans, placement_from_armature
+    from hand_rig.core.skin.weights import smooth_weights
+
+    bpy = bpy_module
+    scans = import_scans(bpy.context, str(SAMPLE / "palmar.npz"))
+    arm = _hand(placement)
+    arm.data["hand_rig_live"] = False
+    for kw in ({"joint_blend": 1.0}, {"surface_blend": 1.0}):
+        with pytest.raises(HandRigError, match="smooth_blend: choose smooth blend alone"):
+            build_skin_object(bpy.context, arm, scans, smooth_blend=1.0, **kw)
+    with pytest.raises(HandRigError, match=r"smooth_blend: must be between 0 and 3; got 5\.0"):
+        build_skin_object(bpy.context, arm, scans, smooth_blend=5.0)
+    assert not [o for o in bpy.data.objects if o.name.endswith(".skin")]
+    skin = build_skin_object(bpy.context, arm, scans, smooth_blend=1.0,
+                             use_preserve_volume=False)
+    sk = placement_from_armature(arm)
+    mesh = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", sk).mesh
+    links, w = smooth_weights(mesh, sk, 1.0)
+    names = list(placement.bone_names)
+    worst = 0.0
+    for v in skin.data.vertices:
+        got = {skin.vertex_groups[g.group].name: g.weight for g in v.groups}
+        want = {names[li]: wv for li, wv in zip(links[v.index], w[v.index]) if wv > 0}
+        assert set(got) == set(want)
+        worst = max(worst, max(abs(got[n] - want[n]) for n in want))
+    assert worst < 1e-6
+    # Pose the armature (fist): the evaluated skin is the core's linear blend.
+    fist = named_poses()["fist"]
+    eul = np.radians(link_euler_deg(placement, fist))
+    for li, name in enumerate(placement.bone_names):
+        pb = arm.pose.bones[name]
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = eul[li]
+    bpy.context.view_layer.update()
+    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = ev.to_mesh()
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    ev.to_mesh_clear()
+    core = deform(mesh, sk, fist, (links, w))
+    assert np.max(np.linalg.norm(co.reshape(-1, 3) - core, axis=1)) < 1e-4

@@ -1,6 +1,7 @@
 """Skin from two range scans: the committed sample and another generated hand, end to end."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -329,3 +330,100 @@ def test_surface_weights_on_the_other_hand(other_hand):
     for pose in ("fist", "spread"):
         assert soft[pose]["max_stretch"] < 3.0 < rigid[pose]["max_stretch"]
         assert soft[pose]["p99_stretch"] < 2.0
+
+
+def _check_weight_rows(mesh, links, w):
+    assert np.allclose(w.sum(axis=1), 1.0) and np.all(w >= 0)
+    assert np.all(np.diff(w, axis=1) <= 1e-12)
+    assert np.all(links[:, 0] == mesh.labels) and np.all(w[:, 0] > w[:, 1])
+    used = w > 0
+    for row, keep in zip(links, used):
+        assert len(set(row[keep])) == keep.sum()
+
+
+def test_smooth_weights_keep_every_edge_within_2x_on_the_sample(sample_result):
+    """Diffused surface weights: the sample meets issue 5's 2x in the fist and spread."""
+    from hand_rig.core.skin.quality import stretch
+    from hand_rig.core.skin.weights import smooth_weights, surface_weights
+
+    res, _, _ = sample_result
+    mesh, sk = res.mesh, res.skeleton
+    links, w = smooth_weights(mesh, sk)
+    _check_weight_rows(mesh, links, w)
+    # Smoother than the surface weights: fewer vertices rigid, the same partition.
+    s_links, s_w = surface_weights(mesh, sk)
+    assert np.mean(w[:, 0] == 1.0) < np.mean(s_w[:, 0] == 1.0)
+    soft = stretch(mesh, sk, weights=(links, w))
+    surf = stretch(mesh, sk, weights=(s_links, s_w))
+    for pose in ("fist", "spread"):
+        assert soft[pose]["max_stretch"] <= 2.0, pose
+        assert soft[pose]["edges_over_2"] == 0
+        assert soft[pose]["p99_stretch"] < surf[pose]["p99_stretch"]
+        assert soft[pose]["boundary_loops"] == 1
+    # smooth = 0 is the surface weights unchanged.
+    z_links, z_w = smooth_weights(mesh, sk, 0.0)
+    assert np.array_equal(z_links, s_links) and np.array_equal(z_w, s_w)
+
+
+def test_smooth_weights_on_the_other_hand(other_hand):
+    from hand_rig.core.skin.quality import stretch
+    from hand_rig.core.skin.weights import smooth_weights, surface_weights
+
+    pal, dor = _scans(other_hand)
+    sk = Skeleton.from_placement(other_hand["skeleton"])
+    mesh = build_skin(pal, dor, sk).mesh
+    links, w = smooth_weights(mesh, sk)
+    _check_weight_rows(mesh, links, w)
+    soft = stretch(mesh, sk, weights=(links, w))
+    surf = stretch(mesh, sk, weights=surface_weights(mesh, sk))
+    assert soft["fist"]["max_stretch"] <= 2.0
+    # Spread: one edge of the thenar web (thumb / index metacarpal) of this 256 x 256
+    # hand stays above 2x (docs/skin.md); every other edge is within it.
+    assert soft["spread"]["edges_over_2"] <= 1 and soft["spread"]["max_stretch"] < 2.5
+    for pose in ("fist", "spread"):
+        assert soft[pose]["p99_stretch"] < surf[pose]["p99_stretch"]
+
+
+def test_assess_reports_smooth_motion(sample_result):
+    res, truth, _ = sample_result
+    poses = {"fist": named_poses()["fist"]}
+    q = assess(res.mesh, res.skeleton, truth, poses=poses, smooth_blend=1.0)
+    assert q["motion_smooth"]["smooth_blend"] == 1.0
+    assert q["motion_smooth"]["fist"]["max_stretch"] <= 2.0
+    assert q["motion"]["fist"]["max_stretch"] > 5.0  # rigid (the paper), unchanged
+
+
+def test_cli_smooth_blend(tmp_path, capsys):
+    args = ["skin", "--palmar", str(SAMPLE / "palmar.npz"), "--dorsal",
+            str(SAMPLE / "dorsal.npz"), "--skeleton", str(SAMPLE / "skeleton.json")]
+    out = tmp_path / "skin.npz"
+    assert main(args + ["--out", str(out), "--smooth-blend", "1.0"]) == 0
+    capsys.readouterr()
+    with np.load(out, allow_pickle=False) as d:
+        w, links = d["weights"], d["weight_links"]
+        assert np.allclose(w.sum(axis=1), 1.0, atol=1e-5) and np.all(w >= 0)
+        assert np.all(links[:, 0] == d["labels"]) and np.all(w[:, 0] > w[:, 1])
+    for extra, msg in ((["--joint-blend", "1"], "--smooth-blend: give --smooth-blend alone"),
+                       (["--surface-blend", "1"], "--smooth-blend: give --smooth-blend alone"),
+                       ([], r"--smooth-blend: must be between 0 and 3; got 4\.0")):
+        bad = tmp_path / "bad.npz"
+        val = "4" if not extra else "1"
+        assert main(args + ["--out", str(bad), "--smooth-blend", val] + extra) == 2
+        assert re.search(msg, capsys.readouterr().err)
+        assert not bad.exists()
+
+
+def test_smooth_weights_errors(sample_result):
+    from hand_rig.core.errors import HandRigError
+    from hand_rig.core.skin.weights import smooth_weights
+
+    res, _, _ = sample_result
+    mesh, sk = res.mesh, res.skeleton
+    with pytest.raises(HandRigError, match=r"smooth_blend: must be between 0 and 3; got -1"):
+        smooth_weights(mesh, sk, -1.0)
+    with pytest.raises(HandRigError, match="smooth_blend: must be between 0 and 3; got nan"):
+        smooth_weights(mesh, sk, float("nan"))
+    with pytest.raises(HandRigError, match=r"band: must be > 0 and at most 3; got 0\.0"):
+        smooth_weights(mesh, sk, 1.0, band=0.0)
+    with pytest.raises(HandRigError, match=r"min_weight: must be between 0 and 0\.05"):
+        smooth_weights(mesh, sk, 1.0, min_weight=0.5)

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 from ..fk import link_frames
 from ..skeleton import DOF_NAMES, LINK_NAMES
 from .section import mesh_topology
-from .weights import joint_weights, mesh_edges, surface_weights
+from .weights import joint_weights, mesh_edges, smooth_weights, surface_weights
 
 
 def sample_mesh(vertices, faces, n=60000, seed=0):
@@ -217,9 +217,9 @@ def deform(mesh, skeleton, joint_deg, weights=None):
     joint_deg : numpy.ndarray
         ``(25,)`` joint angles, degrees.
     weights : tuple, optional
-        ``(links (V, K), weights (V, K))`` from :func:`.weights.joint_weights` or
-        :func:`.weights.surface_weights`; default rigid (each vertex with its label,
-        weight 1.0).
+        ``(links (V, K), weights (V, K))`` from :func:`.weights.joint_weights`,
+        :func:`.weights.surface_weights` or :func:`.weights.smooth_weights`; default
+        rigid (each vertex with its label, weight 1.0).
 
     Returns
     -------
@@ -277,7 +277,8 @@ def stretch(mesh, skeleton, poses=None, weights=None):
     return out
 
 
-def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0):
+def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0,
+           smooth_blend=0.0):
     """All quality figures of a mesh (JSON-ready).
 
     Parameters
@@ -295,6 +296,10 @@ def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0
     surface_blend : float
         Also the motion figures with :func:`.weights.surface_weights`
         (``motion_surface``); 0 = not reported.
+    smooth_blend : float
+        Also the motion figures with :func:`.weights.smooth_weights` (``motion_smooth``,
+        surface weights of band 1.0 diffused over ``smooth_blend`` median link widths);
+        0 = not reported.
 
     Returns
     -------
@@ -318,4 +323,8 @@ def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0
         out["motion_surface"] = stretch(mesh, skeleton, poses,
                                         surface_weights(mesh, skeleton, surface_blend))
         out["motion_surface"]["surface_blend"] = surface_blend
+    if smooth_blend:
+        out["motion_smooth"] = stretch(mesh, skeleton, poses,
+                                       smooth_weights(mesh, skeleton, smooth_blend))
+        out["motion_smooth"]["smooth_blend"] = smooth_blend
     return out

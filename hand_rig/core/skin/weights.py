@@ -15,13 +15,22 @@ lines between neighbouring surfaces split the motion evenly, and, unlike
 :func:`joint_weights`, it also blends neighbours that are not parent and child: the webs
 between the fingers and between thumb and index, and the palm between metacarpals that
 move (ring, little) and those that do not.
+
+:func:`smooth_weights` (our option too) diffuses the surface weights over the mesh with
+the heat equation (one implicit step of the cotangent Laplacian, length scale ``smooth x``
+the median link width). The surface weights change linearly over about one link width
+and bend sharply where a link's reach ends; the diffused weights change over several,
+so the weight gradient times the difference between the links' motions -- the stretch of
+an edge -- is lower, also at the web crotches. Every vertex's own link stays its largest
+weight (raised where the diffusion would let a neighbour win).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, diags
 from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.linalg import splu
 
 from ..errors import HandRigError
 from ..skeleton import LINKS, POINT_NAMES
@@ -157,6 +166,120 @@ def surface_weights(mesh, skeleton, band=1.0):
     raw /= raw.sum(axis=1, keepdims=True)
     k = max(2, int((raw > 0).sum(axis=1).max()))
     # Own label first (strictly the largest: any other link is at least one edge away).
+    order = np.argsort(-raw, axis=1, kind="stable")[:, :k]
+    weights = np.take_along_axis(raw, order, axis=1)
+    links = np.where(weights > 0, order, lab[:, None])
+    return links.astype(np.int64), weights
+
+
+def _cotangent_laplacian(vertices, faces):
+    """Cotangent Laplacian (negative cotangents clamped to 0) and lumped vertex areas.
+
+    Parameters
+    ----------
+    vertices : numpy.ndarray
+        ``(V, 3)``.
+    faces : numpy.ndarray
+        ``(F, 3)`` int triangles.
+
+    Returns
+    -------
+    laplacian : scipy.sparse.csc_matrix
+        ``(V, V)`` symmetric positive semi-definite, rows summing to 0.
+    area : numpy.ndarray
+        ``(V,)`` a third of the area of the triangles around each vertex.
+    """
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    n = len(v)
+    rows, cols, vals = [], [], []
+    for k in range(3):
+        i, j, o = f[:, k], f[:, (k + 1) % 3], f[:, (k + 2) % 3]
+        a, b = v[i] - v[o], v[j] - v[o]
+        cross = np.linalg.norm(np.cross(a, b), axis=1)
+        cot = np.einsum("ij,ij->i", a, b) / np.maximum(cross, 1e-18)
+        # Obtuse angles give negative cotangents (no maximum principle: weights could
+        # leave [0, 1]); slivers give huge ones. Clamp both.
+        cot = 0.5 * np.clip(cot, 0.0, 1e3)
+        rows += [i, j]
+        cols += [j, i]
+        vals += [cot, cot]
+    w = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                   shape=(n, n)).tocsr()
+    lap = diags(np.asarray(w.sum(axis=1)).ravel()) - w
+    tri = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
+                               axis=1)
+    area = np.zeros(n)
+    np.add.at(area, f.ravel(), np.repeat(tri / 3.0, 3))
+    return lap.tocsc(), area
+
+
+def smooth_weights(mesh, skeleton, smooth=1.0, band=1.0, min_weight=1e-3):
+    """Surface weights diffused over the mesh (heat equation), own link kept largest.
+
+    The weights ``W0`` of :func:`surface_weights` (``band``) are diffused by one implicit
+    heat step, ``(M + t L) W = M W0`` with ``L`` the cotangent Laplacian, ``M`` the
+    vertex areas and ``t = (smooth x median link width)^2``: the length over which the
+    weights change grows from about one link width to several, independently of the mesh
+    resolution. The result is clipped at 0 and normalised; where a neighbour's weight
+    would reach the vertex's own, the own weight is raised just above it; weights below
+    ``min_weight`` are dropped and the rows normalised again.
+
+    Parameters
+    ----------
+    mesh : SkinMesh
+        Vertices, faces and link labels.
+    skeleton : Skeleton
+        The placement the mesh was cut with (link widths).
+    smooth : float
+        Diffusion length in units of the median link width; 0 = the surface weights
+        unchanged. Between 0 and 3.
+    band : float
+        Reach of the surface weights diffused (see :func:`surface_weights`), > 0.
+    min_weight : float
+        Smallest weight kept (fewer vertex groups per vertex), between 0 and 0.05.
+
+    Returns
+    -------
+    links : numpy.ndarray
+        ``(V, K)`` int link indices, column 0 the vertex's own label (strictly its largest
+        weight); unused slots repeat the label with weight 0.
+    weights : numpy.ndarray
+        ``(V, K)`` float, non-negative, non-increasing along each row, summing to 1.
+    """
+    if not (np.isfinite(smooth) and 0.0 <= smooth <= 3.0):
+        raise HandRigError(f"must be between 0 and 3; got {smooth!r}", where="smooth_blend")
+    if not (np.isfinite(band) and 0.0 < band <= 3.0):
+        raise HandRigError(f"must be > 0 and at most 3; got {band!r}", where="band")
+    if not (np.isfinite(min_weight) and 0.0 <= min_weight <= 0.05):
+        raise HandRigError(f"must be between 0 and 0.05; got {min_weight!r}",
+                           where="min_weight")
+    links0, w0 = surface_weights(mesh, skeleton, band)
+    if smooth == 0.0:
+        return links0, w0
+    lab = np.asarray(mesh.labels, np.int64)
+    n = len(lab)
+    idx = np.arange(n)
+    raw = np.zeros((n, len(LINKS)))
+    np.add.at(raw, (np.repeat(idx, links0.shape[1]), links0.ravel()), w0.ravel())
+    lap, area = _cotangent_laplacian(mesh.vertices, mesh.faces)
+    area = np.maximum(area, 1e-9 * max(float(area.mean()), 1e-30))  # no singular rows
+    width = np.array([skeleton.link_width(link.name) for link in LINKS])
+    t = (smooth * float(np.median(width))) ** 2
+    m = diags(area)
+    raw = splu((m + t * lap).tocsc()).solve(area[:, None] * raw)
+    raw = np.clip(raw, 0.0, None)
+    raw /= raw.sum(axis=1, keepdims=True)
+    others = raw.copy()
+    others[idx, lab] = -1.0
+    top = others.max(axis=1)
+    low = raw[idx, lab] <= top
+    raw[low, lab[low]] = top[low] + 1e-6  # own link strictly largest
+    raw /= raw.sum(axis=1, keepdims=True)
+    raw[raw < min_weight] = 0.0
+    raw[idx, lab] = np.maximum(raw[idx, lab], 1e-12)
+    raw /= raw.sum(axis=1, keepdims=True)
+    k = max(2, int((raw > 0).sum(axis=1).max()))
     order = np.argsort(-raw, axis=1, kind="stable")[:, :k]
     weights = np.take_along_axis(raw, order, axis=1)
     links = np.where(weights > 0, order, lab[:, None])
