@@ -2,10 +2,11 @@
 Blender render loop of the same posed scene, and memory over many samples.
 
 * own work = a dataset sample's wall time minus the time inside Blender's render calls
-  (sampling + solve, posing, camera/light/colours, PNG + depth EXR writes, reading the
-  keypoints' depth pixels and visibility, annotation, manifest), WORKBENCH 256 x 256,
-  image pass; and the same without the time inside Blender's image encoders
-  (``save_render``: the PNG, which the bare loop writes too, and the 32-bit depth EXR).
+  (sampling + solve, posing, camera/light/colours, the PNG write, keypoint visibility
+  from the posed skin, annotation, manifest), WORKBENCH 256 x 256, image pass; and the
+  same without the time inside Blender's image encoder (``save_render`` of the PNG,
+  which the bare loop pays too). The default scene's visibility needs no depth pass
+  (``RenderScene.visibility_source == "mesh"``).
 * throughput: the same samples (pose, camera, light, colours) rendered by hand_rig's
   dataset loop and by a bare loop (set the same pose/camera, ``render.render``,
   ``save_render`` PNG), WORKBENCH and CYCLES (16 samples, CPU) at 256 x 256, sample by
@@ -73,7 +74,7 @@ def _throughput(engine, samples, n, tmp):
         generate(out, count=n, seed=5, config=cfg, renderer=r, timings=timings, limit=1,
                  resume=True)
     ours = [t for t, _, _ in timings]
-    return statistics.median(bare), statistics.median(ours), timings
+    return statistics.median(bare), statistics.median(ours), timings, r.scene.visibility_source
 
 
 def run(quick=False):
@@ -92,7 +93,7 @@ def run(quick=False):
     with tempfile.TemporaryDirectory(prefix="hand_rig_bench_") as d:
         tmp = Path(d)
         n_wb = 20 if quick else 60
-        bare, ours, timings = _throughput("WORKBENCH", 1, n_wb, tmp)
+        bare, ours, timings, source = _throughput("WORKBENCH", 1, n_wb, tmp)
         own = [t - e for t, e, _ in timings]
         own_ms = 1e3 * statistics.median(own)
         enc_ms = 1e3 * statistics.median(c for _, _, c in timings)
@@ -100,23 +101,23 @@ def run(quick=False):
         out.append({"name": "render: hand_rig work per sample (WORKBENCH 256², excl. engine)",
                     "value": own_ms, "unit": "ms", "target": "<= 5 ms",
                     "baseline": f"engine {eng_ms:.1f} ms", "ok": own_ms <= 5.0,
-                    "note": f"median of {len(own)} samples; includes Blender's PNG + depth EXR "
-                            f"encoders ({enc_ms:.1f} ms)"})
+                    "note": f"median of {len(own)} samples; includes Blender's PNG encoder "
+                            f"({enc_ms:.1f} ms); visibility source: {source}"})
         pure = [t - e - c for t, e, c in timings]
         pure_ms = 1e3 * statistics.median(pure)
         out.append({"name": "render: hand_rig work per sample, excl. engine and encoders",
                     "value": pure_ms, "unit": "ms", "target": "<= 5 ms",
                     "baseline": f"encoders {enc_ms:.1f} ms (PNG also in the bare loop)",
                     "ok": pure_ms <= 5.0,
-                    "note": "solve, pose, camera/light, depth read + visibility, annotation, "
-                            "manifest"})
+                    "note": "solve, pose, camera/light, visibility (skin depth at the 21 "
+                            "keypoint pixels), annotation, manifest"})
         out.append({"name": "render: throughput WORKBENCH 256² vs bare loop",
                     "value": bare / ours, "unit": "x", "target": ">= 0.9 x",
                     "baseline": f"bare {1e3 * bare:.1f} ms/sample, hand_rig "
                                 f"{1e3 * ours:.1f} ms/sample", "ok": bare / ours >= 0.9,
                     "note": f"medians of {n_wb} samples each, interleaved"})
         n_cy = 3 if quick else 8
-        bare, ours, _ = _throughput("CYCLES", 16, n_cy, tmp)
+        bare, ours, _, _ = _throughput("CYCLES", 16, n_cy, tmp)
         out.append({"name": "render: throughput CYCLES 16 spp 256² vs bare loop",
                     "value": bare / ours, "unit": "x", "target": ">= 0.9 x",
                     "baseline": f"bare {1e3 * bare:.0f} ms/sample, hand_rig "

@@ -131,14 +131,13 @@ def link_frames(skeleton, pose):
     basis[..., :3, :3] = euler_xyz_matrix(euler)
     basis[..., 0, :3, 3] = wrist[..., :3]
     basis[..., 3, 3] = 1.0
-    rest = skeleton.rest
+    offsets = skeleton.offsets  # rest frame in the parent's (the root's: in the model's)
     world = np.empty_like(basis)
     for i, link in enumerate(LINKS):
         if link.parent < 0:
-            world[..., i, :, :] = rest[i] @ basis[..., i, :, :]
+            world[..., i, :, :] = offsets[i] @ basis[..., i, :, :]
         else:
-            offset = np.linalg.solve(rest[link.parent], rest[i])
-            world[..., i, :, :] = world[..., link.parent, :, :] @ (offset @ basis[..., i, :, :])
+            world[..., i, :, :] = world[..., link.parent, :, :] @ (offsets[i] @ basis[..., i, :, :])
     return world
 
 

@@ -290,6 +290,7 @@ class Skeleton:
     hand_breadth: float = 0.085
     rest: np.ndarray = field(init=False, repr=False, compare=False)
     lengths: np.ndarray = field(init=False, repr=False, compare=False)
+    offsets: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         _check_side(self.side)
@@ -309,6 +310,13 @@ class Skeleton:
         rest, lengths = self._frames()
         object.__setattr__(self, "rest", rest)
         object.__setattr__(self, "lengths", lengths)
+        # Each link's rest frame in its parent's (identity for the root), solved once
+        # here rather than in every forward-kinematics call.
+        offsets = np.empty_like(rest)
+        for i, link in enumerate(LINKS):
+            offsets[i] = (rest[i] if link.parent < 0
+                          else np.linalg.solve(rest[link.parent], rest[i]))
+        object.__setattr__(self, "offsets", offsets)
 
     # -- construction ---------------------------------------------------------------
     @classmethod

@@ -19,20 +19,31 @@ Passes (docs/pipelines.md):
            (``carpus`` = 1 … ``little.distal`` = 20), rendered by a second, flat-colour
            WORKBENCH pass without anti-aliasing.
 
-Depth is always rendered (it decides each keypoint's visibility). When the ``depth`` pass
-is not asked for, it goes to one scratch file per process (in ``/dev/shm`` where there is
-one), overwritten by every image and removed when the scene is garbage-collected or the
-process exits; a killed process's scratch file is removed by the next scene built on the
-machine. Only the keypoints' pixels are read back (``core.dataset.exr.read_exr_pixels``),
-from the same 32-bit file as a kept depth pass, so visibility does not depend on whether
-depth is kept.
+Keypoint visibility compares each keypoint's depth with the depth of the surface seen at
+its pixel. Where the hand's skins are all the camera can see and their modifiers are
+Armature modifiers only (the default scene, and most hand .blend files), that depth is
+computed from the posed skin itself: the view layer is evaluated, the skins' deformed
+triangles are projected and rasterised at the 21 keypoint pixel centres
+(``core.dataset.visibility.raster_depth``) — the value Blender's depth pass holds there
+(tests check both agree to 1e-5 m and give the same flags), without rendering, writing
+and reading a depth image. Otherwise (other visible objects that may occlude the hand,
+modifiers that differ between viewport and render, …) the depth pass is rendered and read
+back at those pixels: into the ``depth`` pass's file when it is asked for, else into one
+scratch file per process (in ``/dev/shm`` where there is one), overwritten by every image
+and removed when the scene is garbage-collected or the process exits (a killed process's
+scratch file is removed by the next scene built on the machine).
+:attr:`RenderScene.visibility_source` says which (``"mesh"`` or ``"depth"``); it is fixed
+when the scene is built.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import os
+import secrets
+import socket
 import tempfile
 import time
 import weakref
@@ -42,7 +53,14 @@ import bpy
 import numpy as np
 
 from ..core.dataset.exr import read_exr_pixels
-from ..core.dataset.visibility import depth_pixels, keypoint_tolerance, visibility, visible_at
+from ..core.dataset.visibility import (
+    depth_pixels,
+    keypoint_tolerance,
+    pixel_centres,
+    raster_depth,
+    visibility,
+    visible_at,
+)
 from ..core.errors import HandRigError
 from ..core.fk import link_euler_deg
 from ..core.skeleton import LINK_NAMES, LINKS, Skeleton
@@ -53,6 +71,9 @@ log = logging.getLogger(__name__)
 PREFIX = "hand_rig_render"
 MASK_ATTRIBUTE = "hand_rig_link_id"
 DEPTH_CHANNEL = "ViewLayer.Depth.Z"
+#: Object types that draw nothing in a render (an empty draws only if it instances).
+_NO_GEOMETRY = frozenset({"ARMATURE", "CAMERA", "LIGHT", "LIGHT_PROBE", "SPEAKER", "LATTICE",
+                          "EMPTY"})
 #: Seconds spent in Blender's image encoders (``save_render``) since the last reset.
 ENCODE_S = [0.0]
 #: Blender's PNG ``compression`` (0-100; 15 is zlib level 1) of the image and mask passes:
@@ -106,25 +127,35 @@ def _set_image_format(settings, kind):
             # multi-part default (2.2 vs 3.5 ms at 256²) and readable by more tools.
             settings.use_exr_interleave = True
         return
+    mode = "BW" if kind == "grey" else "RGB"
+    if (settings.file_format == "PNG" and settings.color_mode == mode
+            and settings.color_depth == "8" and settings.compression == PNG_COMPRESSION):
+        return  # already set (reading is much cheaper than setting: no update callbacks)
     if has_media:
         settings.media_type = "IMAGE"
     settings.file_format = "PNG"
-    settings.color_mode = "BW" if kind == "grey" else "RGB"
+    settings.color_mode = mode
     settings.color_depth = "8"
     settings.compression = PNG_COMPRESSION
 
 
-_UMASK = os.umask(0o022)
-os.umask(_UMASK)
+#: ``[pid, token]``: the per-process part of temporary names (made again after a fork).
+_TMP_TOKEN = [None, ""]
+_TMP_COUNT = itertools.count()
 
 
 def _tmp_beside(path):
+    """A temporary name beside ``path``: ``.STEM.HOST-PID-RANDOM-N.tmp.EXT`` (not created).
+
+    Unique across processes and machines sharing an output folder without creating the
+    file first (``mkstemp`` costs a quarter of a millisecond per image); Blender's image
+    writer creates it with the mode a plain ``open()`` gives.
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
-                               dir=path.parent)
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; honour the umask like open()
-    return tmp
+    pid = os.getpid()
+    if _TMP_TOKEN[0] != pid:
+        _TMP_TOKEN[:] = [pid, f"{socket.gethostname()}-{pid}-{secrets.token_hex(4)}"]
+    return str(path.parent / f".{path.stem}.{_TMP_TOKEN[1]}-{next(_TMP_COUNT)}.tmp{path.suffix}")
 
 
 def _scratch_dir():
@@ -220,8 +251,13 @@ def save_render_atomic(scene, path, kind):
     tmp = _tmp_beside(path)
     try:
         _save_render(scene, tmp, path)
-        if not os.path.getsize(tmp):
-            raise HandRigError("Blender wrote an empty file (disk full?)", where=str(path))
+        try:
+            size = os.path.getsize(tmp)
+        except OSError:
+            size = 0
+        if not size:
+            raise HandRigError("Blender wrote an empty file or none (disk full?)",
+                               where=str(path))
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -469,6 +505,13 @@ class RenderScene:
     size : tuple of float, optional
         ``(hand_length_m, hand_breadth_m)`` of a hand built without the scans (the sample
         scans are of one 190 mm hand, so a given size implies ``use_scans=False``).
+
+    Attributes
+    ----------
+    visibility_source : {"mesh", "depth"}
+        Where the depth that decides keypoint visibility comes from: the posed skins
+        (rasterised at the keypoint pixels), or the rendered depth pass (when other
+        objects could occlude the hand; see the module doc).
     """
 
     def __init__(self, render, sides=("R",), blend=None, model=None, use_scans=True,
@@ -506,6 +549,8 @@ class RenderScene:
             for sk in skins:
                 add_mask_attribute(sk, self.skeletons[side])
             self.skins[side] = skins
+        self.visibility_source = self._visibility_source()
+        self._tris = {}
         self._material()
         self._world()
         self._light()
@@ -565,6 +610,22 @@ class RenderScene:
             self.coll.objects.link(other)
             mirror_skin(other, self.hands["L"], self.skeletons["L"])
         log.info("skin from the sample scans: %d vertices", len(skin.data.vertices))
+
+    def _visibility_source(self):
+        """``"mesh"`` if the skins alone decide what occludes a keypoint, else ``"depth"``."""
+        skins = {sk.name_full: sk for group in self.skins.values() for sk in group}
+        for sk in skins.values():
+            if sk.type != "MESH" or sk.hide_viewport or any(
+                    m.type != "ARMATURE" or m.show_render != m.show_viewport
+                    for m in sk.modifiers):
+                return "depth"  # what the view layer evaluates may differ from the render
+        for ob in self.scene.objects:
+            if ob.name_full in skins or ob.hide_render:
+                continue
+            if ob.type not in _NO_GEOMETRY or (ob.type == "EMPTY"
+                                                 and ob.instance_type != "NONE"):
+                return "depth"  # it may hide part of the hand
+        return "mesh"
 
     def _material(self):
         mat = bpy.data.materials.new(f"{PREFIX}_skin")
@@ -641,7 +702,9 @@ class RenderScene:
         sc.view_settings.look = "None"
         sc.view_settings.exposure = 0.0
         sc.view_settings.gamma = 1.0
-        self.scene.view_layers[0].use_pass_z = True
+        # The depth pass is rendered only where it is an output or decides visibility.
+        self.scene.view_layers[0].use_pass_z = ("depth" in self.passes
+                                                or self.visibility_source == "depth")
         if self.settings["engine"] == "CYCLES":
             sc.cycles.device = "CPU"
             sc.cycles.samples = self.settings["samples"]
@@ -760,6 +823,9 @@ class RenderScene:
         """
         sc = self.scene
         ENCODE_S[0] = 0.0
+        uv, xyz = camera.project(keypoints_world)
+        w, h = self.settings["resolution"]
+        ok, row, col = depth_pixels(xyz, uv, (h, w))
         t0 = time.perf_counter()
         bpy.ops.render.render(write_still=False)
         engine_s = time.perf_counter() - t0
@@ -768,14 +834,16 @@ class RenderScene:
         depth_path = paths.get("depth")
         if depth_path is not None:
             save_render_atomic(sc, depth_path, "exr")
-        else:  # only we read it, right away: no temporary name needed
-            depth_path = self._depth_scratch()
-            _set_image_format(sc.render.image_settings, "exr")
-            _save_render(sc, depth_path, depth_path)
-        uv, xyz = camera.project(keypoints_world)
-        w, h = self.settings["resolution"]
-        ok, row, col = depth_pixels(xyz, uv, (h, w))
-        seen = read_exr_pixels(depth_path, DEPTH_CHANNEL, row, col)
+        if self.visibility_source == "mesh":
+            # After the render: the render operator has evaluated the view layer, so
+            # the skins' deformed meshes are ready (the update below is then a no-op).
+            seen = self.skin_depth(camera, row, col)
+        else:
+            if depth_path is None:  # only we read it, right away: no temporary name needed
+                depth_path = self._depth_scratch()
+                _set_image_format(sc.render.image_settings, "exr")
+                _save_render(sc, depth_path, depth_path)
+            seen = read_exr_pixels(depth_path, DEPTH_CHANNEL, row, col)
         vis = visible_at(xyz, ok, seen, self._tol[self._side] * scale)
         if "mask" in paths:
             engine_s += self._render_mask(paths["mask"])
@@ -783,6 +851,59 @@ class RenderScene:
         return {"visible": vis.tolist(), "blender_version": self._version,
                 "engine": self.settings["engine"], "engine_s": engine_s,
                 "encode_s": ENCODE_S[0]}
+
+    def skin_depth(self, camera, row, col):
+        """Depth of the shown hand's posed skin at pixel centres (what the depth pass holds).
+
+        Parameters
+        ----------
+        camera : Camera
+            The camera set with :meth:`set_camera`.
+        row, col : numpy.ndarray
+            Shape ``(K,)`` pixel indices (row 0 at the top).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(K,)`` planar depth in metres; ``inf`` where the skin does not
+            cover the pixel.
+        """
+        vl = self.scene.view_layers[0]
+        vl.update()
+        depsgraph = vl.depsgraph
+        to_cam = camera.extrinsics
+        k = camera.K
+        uvs, zs, tris, n0 = [], [], [], 0
+        for sk in self.skins[self._side]:
+            ev = sk.evaluated_get(depsgraph)
+            me = ev.data
+            n = len(me.vertices)
+            co = np.empty(3 * n, dtype=np.float32)
+            me.vertices.foreach_get("co", co)
+            m = to_cam @ np.asarray(ev.matrix_world, dtype=np.float64)
+            xyz = co.reshape(n, 3) @ m[:3, :3].T + m[:3, 3]
+            z = xyz[:, 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uvs.append(xyz[:, :2] / z[:, None] * (k[0, 0], k[1, 1]) + (k[0, 2], k[1, 2]))
+            zs.append(z)
+            tris.append(self._triangles(sk, me) + n0)
+            n0 += n
+        if len(uvs) == 1:
+            return raster_depth(pixel_centres(row, col), uvs[0], zs[0], tris[0])
+        return raster_depth(pixel_centres(row, col), np.concatenate(uvs), np.concatenate(zs),
+                            np.concatenate(tris))
+
+    def _triangles(self, skin, mesh):
+        """Vertex indices ``(F, 3)`` of an evaluated skin's triangles (cached per topology)."""
+        key = (skin.name_full, len(mesh.vertices), len(mesh.polygons), len(mesh.loops))
+        tris = self._tris.get(key)
+        if tris is None:
+            if not len(mesh.loop_triangles) and hasattr(mesh, "calc_loop_triangles"):
+                mesh.calc_loop_triangles()
+            tris = np.empty(3 * len(mesh.loop_triangles), dtype=np.int64)
+            mesh.loop_triangles.foreach_get("vertices", tris)
+            tris = self._tris[key] = tris.reshape(-1, 3)
+        return tris
 
     def _depth_scratch(self):
         """Depth scratch file of this process (made on first use, again after a fork)."""

@@ -165,29 +165,105 @@ def test_cycles_render_with_few_samples(bpy_module, tmp_path):
 
 
 def test_visibility_does_not_depend_on_keeping_the_depth_pass(bpy_module, tmp_path):
-    import gc
-
     from hand_rig.render.dataset import DatasetRenderer
-    from hand_rig.render.scene import SCRATCH_PREFIX
 
     vis = {}
     for passes in (["image"], ["image", "depth"]):
         cfg = parse_config({"render": {"resolution": [40, 32], "passes": passes}})
         r = DatasetRenderer(cfg, PostureModel.default())
+        assert r.scene.visibility_source == "mesh"
+        # No depth pass is rendered unless it is asked for.
+        assert r.scene.scene.view_layers[0].use_pass_z == (len(passes) == 2)
         out = tmp_path / "_".join(passes)
         generate(out, count=6, seed=8, config=cfg, renderer=r)
         vis[len(passes)] = [json.loads((out / f"annotations/00000/00000000{k}.json")
                                        .read_text())["visible"] for k in range(6)]
-        if passes == ["image"]:  # the internal depth: one scratch file, gone with the scene
-            scratch = Path(r.scene._scratch_path)
-            assert scratch.name.startswith(f"{SCRATCH_PREFIX}{os.getpid()}.")
-            assert scratch.is_file() and not list(out.rglob("*.exr"))
-            del r
-            gc.collect()
-            assert not scratch.exists()
+        if passes == ["image"]:
+            assert r.scene._scratch_path is None and not list(out.rglob("*.exr"))
     assert vis[1] == vis[2]
     flags = sum(vis[1], [])
     assert True in flags and False in flags
+
+
+def test_skin_depth_is_the_rendered_depth_pass(bpy_module, tmp_path):
+    """The rasterised skin depth at the keypoint pixels equals Blender's depth pass there."""
+    from hand_rig.core.dataset.exr import read_exr_pixels
+    from hand_rig.core.dataset.sampler import Sampler
+    from hand_rig.core.dataset.visibility import depth_pixels, visible_at
+    from hand_rig.render.dataset import DatasetRenderer
+    from hand_rig.render.scene import DEPTH_CHANNEL
+
+    cfg = parse_config({"render": {"resolution": [96, 80], "passes": ["image", "depth"]},
+                        "sides": ["R", "L"]})
+    r = DatasetRenderer(cfg, PostureModel.default())
+    sampler = Sampler(cfg, PostureModel.default(), r.skeletons)
+    hits = flags = 0
+    for k in range(12):
+        s = sampler.draw(21, k)
+        paths = {"image": tmp_path / f"{k}.png", "depth": tmp_path / f"{k}.exr"}
+        got = r.render(s, paths)["visible"]
+        uv, xyz = s.camera.project(s.keypoints_world)
+        ok, row, col = depth_pixels(xyz, uv, (80, 96))
+        rendered = read_exr_pixels(paths["depth"], DEPTH_CHANNEL, row, col)
+        ours = r.scene.skin_depth(s.camera, row, col)
+        on_hand = rendered < 1e9
+        assert np.array_equal(on_hand, np.isfinite(ours)), k
+        assert np.allclose(ours[on_hand], rendered[on_hand], atol=1e-5, rtol=0), k
+        tol = r.scene._tol[s.side] * s.scale
+        assert got == visible_at(xyz, ok, rendered, tol).tolist(), k
+        hits += int(on_hand.sum())
+        flags += int(np.sum(got))
+    assert hits > 100 and 0 < flags < 12 * 21  # both hands, both outcomes, many pixels
+
+
+def _occluded_hand_blend(bpy, path):
+    from hand_rig import api
+    from hand_rig.blender.live import rig_data
+    from hand_rig.render.scene import build_standin_skin
+
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    ob = api.add_hand(side="R", name="Hand")
+    build_standin_skin(ob, rig_data(ob)[0], bpy.context.scene.collection)
+    me = bpy.data.meshes.new("Board")
+    me.from_pydata([(-1, -1, 0.2), (1, -1, 0.2), (1, 1, 0.2), (-1, 1, 0.2)], [],
+                   [(0, 1, 2, 3)])
+    board = bpy.data.objects.new("Board", me)
+    bpy.context.scene.collection.objects.link(board)
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+
+
+def test_other_objects_occlude_through_the_depth_pass(bpy_module, tmp_path):
+    import gc
+
+    from hand_rig.render.scene import SCRATCH_PREFIX, RenderScene
+
+    _occluded_hand_blend(bpy_module, tmp_path / "board.blend")
+    settings = {"resolution": [48, 48], "engine": "WORKBENCH", "samples": 1,
+                "passes": ["image"], "transparent": False}
+    sc = RenderScene(settings, blend=tmp_path / "board.blend")
+    assert sc.visibility_source == "depth"  # the board may hide the hand
+    assert sc.scene.view_layers[0].use_pass_z
+    pose = np.zeros(31)
+    kp = keypoints(sc.skeletons["R"], pose)
+    sc.pose("R", pose)
+    c = kp.mean(axis=0)
+    seen = {}
+    for z in (0.45, -0.45):  # through the board (palmar side), then from the back
+        cam = Camera(look_at(c + [0.0, 0.0, z], c), 50.0, 36.0, 48, 48)
+        sc.set_camera(cam)
+        seen[z] = sc.render({"image": tmp_path / f"b{z}.png"}, kp, cam)["visible"]
+    assert not any(seen[0.45]) and any(seen[-0.45])
+    # The internal depth: one scratch file, gone with the scene.
+    scratch = Path(sc._scratch_path)
+    assert scratch.name.startswith(f"{SCRATCH_PREFIX}{os.getpid()}.") and scratch.is_file()
+    assert not list(tmp_path.rglob("b*.exr"))
+    del sc
+    gc.collect()
+    assert not scratch.exists()
+    # Hidden from the render, the board no longer counts.
+    bpy_module.data.objects["Board"].hide_render = True
+    bpy_module.ops.wm.save_as_mainfile(filepath=str(tmp_path / "hidden.blend"))
+    assert RenderScene(settings, blend=tmp_path / "hidden.blend").visibility_source == "mesh"
 
 
 def test_stale_depth_scratch_files_are_removed(bpy_module, tmp_path):

@@ -17,6 +17,8 @@ from hand_rig.core.dataset.sequence import load_sequence, parse_sequence
 from hand_rig.core.dataset.visibility import (
     depth_pixels,
     keypoint_tolerance,
+    pixel_centres,
+    raster_depth,
     visibility,
     visible_at,
 )
@@ -185,6 +187,65 @@ def test_visibility_in_two_steps_is_the_same_test():
     two = visible_at(xyz, ok, depth[row, col], tol)
     assert two.tolist() == visibility(xyz, uv, depth, tol).tolist()
     assert two.any() and not two.all()
+
+
+def _ray_depth(q, tris_cam, k):
+    """Brute force: each pixel's ray against every triangle in 3-D, nearest planar depth."""
+    out = np.full(len(q), np.inf)
+    kinv = np.linalg.inv(k)
+    for i, (u, v) in enumerate(q):
+        d = kinv @ [u, v, 1.0]  # the ray's point at planar depth 1
+        for a, b, c in tris_cam:
+            if min(a[2], b[2], c[2]) <= 1e-6:
+                continue
+            m = np.column_stack([d, a - b, a - c])  # s d = a + beta (b - a) + gamma (c - a)
+            if abs(np.linalg.det(m)) < 1e-15:
+                continue
+            s, beta, gamma = np.linalg.solve(m, a)
+            if beta >= -1e-12 and gamma >= -1e-12 and beta + gamma <= 1 + 1e-12 and s > 0:
+                out[i] = min(out[i], s)
+    return out
+
+
+def test_raster_depth_is_the_nearest_surface_along_each_pixel_ray():
+    rng = np.random.default_rng(5)
+    k = np.array([[80.0, 0, 32], [0, 80.0, 24], [0, 0, 1]])
+    centre = rng.uniform([-0.3, -0.3, 1.0], [0.3, 0.3, 3.0], (60, 3))
+    tris = centre[:, None, :] + rng.normal(0, 0.12, (60, 3, 3))
+    tris[:4, :, 2] = -0.5  # behind the camera: never seen
+    uvw = tris @ k.T
+    with np.errstate(divide="ignore"):
+        tri_uv = uvw[..., :2] / uvw[..., 2:]
+    row, col = rng.integers(0, 48, 300), rng.integers(0, 64, 300)
+    q = pixel_centres(row, col)
+    assert np.array_equal(q[:, 0], col + 0.5) and np.array_equal(q[:, 1], row + 0.5)
+    got = raster_depth(q, tri_uv.reshape(-1, 2), tris[..., 2].ravel(),
+                       np.arange(180).reshape(60, 3))
+    want = _ray_depth(q, tris, k)
+    assert np.array_equal(np.isfinite(got), np.isfinite(want))
+    assert np.isfinite(got).sum() > 50 and np.isinf(got).sum() > 20  # hits and misses
+    assert np.allclose(got[np.isfinite(got)], want[np.isfinite(want)], rtol=1e-9, atol=0)
+
+
+def test_raster_depth_edge_cases():
+    uv = np.array([[0, 0], [10, 0], [0, 10], [0, 0], [10, 0], [0, 10], [5, 5], [10, 10]],
+                  dtype=float)
+    z = np.array([2.0, 2.0, 2.0, 1.0, 1.0, 4.0, 0.5, 0.5])
+    tris = np.array([[0, 1, 2], [3, 4, 5], [3, 6, 7]])  # a triangle twice, and one edge-on
+    q = np.array([[1.0, 1.0], [5.0, 5.0], [0.0, 0.0], [11.0, 1.0], [2.0, 2.0]])
+    got = raster_depth(q, uv, z, tris)
+    # Nearest of two covering triangles (perspective-correct: 1/z is linear in the image);
+    # a point on the shared edge and on a corner counts; outside: inf; the edge-on
+    # triangle covers nothing.
+    assert got[0] == pytest.approx(1.0 / (0.8 / 1.0 + 0.1 / 4.0 + 0.1 / 1.0))
+    assert got[1] == pytest.approx(1.0 / (0.5 / 4.0 + 0.5 / 1.0))
+    assert got[2] == pytest.approx(1.0) and got[3] == np.inf
+    assert got[4] == pytest.approx(1.0 / (0.6 / 1.0 + 0.2 / 4.0 + 0.2 / 1.0))
+    assert raster_depth(np.zeros((0, 2)), uv, z, tris).shape == (0,)
+    assert raster_depth(q, uv, z, np.zeros((0, 3), int)).tolist() == [np.inf] * 5
+    behind = z.copy()
+    behind[3] = -1.0  # a corner behind the camera drops its triangles
+    assert raster_depth(q[:1], uv, behind, tris)[0] == pytest.approx(2.0)
 
 
 def test_keypoint_tolerance_is_the_link_width():

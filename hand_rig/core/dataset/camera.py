@@ -27,6 +27,12 @@ from ..errors import HandRigError
 _BLENDER_TO_CV = np.diag([1.0, -1.0, -1.0])
 
 
+def _cross(a, b):
+    """``numpy.cross`` of two 3-vectors, bit for bit, without its per-call overhead."""
+    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def look_at(location, target, up=(0.0, 1.0, 0.0)):
     """Blender camera ``matrix_world`` looking from ``location`` at ``target``.
 
@@ -50,12 +56,11 @@ def look_at(location, target, up=(0.0, 1.0, 0.0)):
         raise HandRigError("camera location and target coincide", where="camera")
     fwd /= n
     for cand in (up, (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)):
-        u = np.asarray(cand, dtype=np.float64)
-        right = np.cross(fwd, u)
+        right = _cross(fwd, np.asarray(cand, dtype=np.float64))
         if np.linalg.norm(right) > 1e-6:
             break
     right /= np.linalg.norm(right)
-    true_up = np.cross(right, fwd)
+    true_up = _cross(right, fwd)
     m = np.eye(4)
     m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, true_up, -fwd, loc
     return m

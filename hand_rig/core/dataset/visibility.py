@@ -1,4 +1,10 @@
-"""Keypoint visibility (self-occlusion) from a depth pass: pure numpy."""
+"""Keypoint visibility (self-occlusion) from a depth pass: pure numpy.
+
+The depth seen at a keypoint's pixel comes either from the rendered depth pass
+(:func:`visibility`, :func:`visible_at`) or, without rendering one, from the posed
+skin's triangles (:func:`raster_depth`: the same depth a rasteriser writes at the pixel
+centre, checked against Blender's depth pass in the tests).
+"""
 
 from __future__ import annotations
 
@@ -89,6 +95,101 @@ def visible_at(xyz_cam, ok, seen, tolerance_m):
         Shape ``(K,)`` bool.
     """
     return ok & (seen >= xyz_cam[:, 2] - tolerance_m)
+
+
+def pixel_centres(row, col):
+    """Image-plane coordinates ``(u, v)`` of pixel centres.
+
+    Parameters
+    ----------
+    row, col : numpy.ndarray
+        Shape ``(K,)`` int.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(K, 2)``.
+    """
+    return np.column_stack([np.asarray(col, np.float64) + 0.5,
+                            np.asarray(row, np.float64) + 0.5])
+
+
+def raster_depth(query_uv, uv, z, triangles, near=1e-6):
+    """Planar depth of the nearest triangle covering each query point.
+
+    What a rasteriser's depth buffer holds at those image points: for each point,
+    the smallest perspective-correct depth (``1/z`` interpolated linearly on the image
+    plane) over the triangles that contain it, edges included. Triangles with a corner
+    at or behind ``near`` are left out (the camera is outside the hand).
+
+    Parameters
+    ----------
+    query_uv : numpy.ndarray
+        Shape ``(K, 2)`` image points, pixels (e.g. :func:`pixel_centres`).
+    uv : numpy.ndarray
+        Shape ``(V, 2)`` projected mesh vertices, pixels.
+    z : numpy.ndarray
+        Shape ``(V,)`` planar depth of the vertices.
+    triangles : numpy.ndarray
+        Shape ``(F, 3)`` int vertex indices.
+    near : float
+        Smallest depth kept.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(K,)``; ``inf`` where no triangle covers the point.
+    """
+    q = np.asarray(query_uv, np.float64).reshape(-1, 2)
+    out = np.full(len(q), np.inf)
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    z = np.asarray(z, np.float64).reshape(-1)
+    t = np.asarray(triangles).reshape(-1, 3)
+    if not len(q) or not len(t):
+        return out
+    t = t[_min3(z[t]) > near]
+    # Pairs (point, triangle) whose bounding boxes overlap: the points sorted by u, each
+    # triangle's u range found by binary search, then the v range checked per pair.
+    # Only the pairs' corners are gathered in full.
+    ut = uv[:, 0][t]
+    order = np.argsort(q[:, 0], kind="stable")
+    qu = q[order, 0]
+    lo = np.searchsorted(qu, _min3(ut), side="left")
+    cnt = np.searchsorted(qu, _max3(ut), side="right") - lo
+    total = int(cnt.sum())
+    if not total:
+        return out
+    first = np.cumsum(cnt) - cnt
+    k = order[np.arange(total) - np.repeat(first - lo, cnt)]
+    tp = t[np.repeat(np.arange(len(cnt)), cnt)]
+    vt = uv[:, 1][tp]
+    qv = q[k, 1]
+    keep = (qv >= _min3(vt)) & (qv <= _max3(vt))
+    tp, k = tp[keep], k[keep]
+    a, b, c = uv[tp[:, 0]], uv[tp[:, 1]], uv[tp[:, 2]]
+    e1, e2, d = b - a, c - a, q[k] - a
+    den = e1[:, 0] * e2[:, 1] - e2[:, 0] * e1[:, 1]
+    ok = den != 0.0  # a triangle seen edge-on covers no area
+    with np.errstate(divide="ignore", invalid="ignore"):
+        l1 = (d[:, 0] * e2[:, 1] - e2[:, 0] * d[:, 1]) / den
+        l2 = (e1[:, 0] * d[:, 1] - d[:, 0] * e1[:, 1]) / den
+    l0 = 1.0 - l1 - l2
+    ok &= (l0 >= 0.0) & (l1 >= 0.0) & (l2 >= 0.0)
+    if not ok.any():
+        return out
+    iz = 1.0 / z[tp[ok]]
+    depth = 1.0 / (l0[ok] * iz[:, 0] + l1[ok] * iz[:, 1] + l2[ok] * iz[:, 2])
+    np.minimum.at(out, k[ok], depth)
+    return out
+
+
+def _min3(a):
+    # Element-wise over the 3 columns: several times faster than a.min(axis=1) there.
+    return np.minimum(np.minimum(a[:, 0], a[:, 1]), a[:, 2])
+
+
+def _max3(a):
+    return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
 
 
 def keypoint_tolerance(skeleton, scale=1.0):
