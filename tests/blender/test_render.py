@@ -164,6 +164,27 @@ def test_cycles_render_with_few_samples(bpy_module, tmp_path):
     assert img[..., :3].std() > 0.01
 
 
+def test_eevee_render(bpy_module, tmp_path):
+    """EEVEE (its id differs by version) renders headless; annotations as for the others."""
+    from hand_rig.render.dataset import DatasetRenderer
+    from hand_rig.render.scene import engine_id
+
+    cfg = parse_config({"render": {"resolution": [32, 32], "engine": "EEVEE", "samples": 1,
+                                   "passes": ["image", "mask"]}})
+    r = DatasetRenderer(cfg, PostureModel.default())
+    assert r.scene.scene.render.engine == engine_id("EEVEE")
+    generate(tmp_path, count=1, seed=3, config=cfg, renderer=r)
+    ann = json.loads((tmp_path / "annotations/00000/000000000.json").read_text())
+    assert ann["engine"] == "EEVEE" and len(ann["visible"]) == 21
+    uv = _world_to_px(bpy_module, r.scene.scene, r.scene.camera, ann["keypoints_world_m"])
+    assert np.allclose(ann["keypoints_px"], uv, atol=1e-3)
+    img = _png(bpy_module, tmp_path / ann["files"]["image"])[..., :3]
+    mask = _png(bpy_module, tmp_path / ann["files"]["mask"])[..., 0] > 0
+    assert 0.05 < mask.mean() < 0.95  # the hand is in view
+    # The skin differs from the background where the mask says the hand is.
+    assert abs(img[mask].mean() - img[~mask].mean()) > 0.02
+
+
 def test_visibility_does_not_depend_on_keeping_the_depth_pass(bpy_module, tmp_path):
     from hand_rig.render.dataset import DatasetRenderer
 
