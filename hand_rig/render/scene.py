@@ -829,16 +829,16 @@ class RenderScene:
         t0 = time.perf_counter()
         bpy.ops.render.render(write_still=False)
         engine_s = time.perf_counter() - t0
+        if self.visibility_source == "mesh":
+            # Right after the render: the render operator has evaluated the view layer,
+            # so the skins' deformed meshes are ready (the update in it is then a no-op).
+            seen = self.skin_depth(camera, row, col)
         if "image" in paths:
             save_render_atomic(sc, paths["image"], "rgb")
         depth_path = paths.get("depth")
         if depth_path is not None:
             save_render_atomic(sc, depth_path, "exr")
-        if self.visibility_source == "mesh":
-            # After the render: the render operator has evaluated the view layer, so
-            # the skins' deformed meshes are ready (the update below is then a no-op).
-            seen = self.skin_depth(camera, row, col)
-        else:
+        if self.visibility_source == "depth":
             if depth_path is None:  # only we read it, right away: no temporary name needed
                 depth_path = self._depth_scratch()
                 _set_image_format(sc.render.image_settings, "exr")
