@@ -31,4 +31,10 @@ cp "$tmp/closed_without_equilibrium/frame_0001.png" docs/img/paper/closed_withou
 echo "== the main demo's contact sheet"
 $py -m hand_rig demo --out "$tmp/demo" --no-video >/dev/null 2>&1
 cp "$tmp/demo/contact_sheet.png" docs/img/demo_contact_sheet.png
+echo "== dataset samples with their annotations drawn"
+printf '%s' '{"render": {"resolution": [128, 128], "passes": ["image", "mask"]}, "sides": ["R", "L"]}' \
+    > "$tmp/preview_config.json"
+$py -m hand_rig dataset --count 8 --seed 3 --out "$tmp/ds" --config "$tmp/preview_config.json" \
+    2>/dev/null | tail -n 1
+$py -m hand_rig dataset --out "$tmp/ds" --export preview --export-to docs/img/dataset_preview.png
 echo "done: docs/img"

@@ -40,10 +40,14 @@ def add_arguments(parser):
     parser.add_argument("--max-rss-growth-mb", type=float, default=300.0, metavar="MB",
                         help="a worker stops early (and is replaced) when its memory grew "
                              "this much (default 300)")
-    parser.add_argument("--export", choices=("freihand", "coco"),
-                        help="export the finished samples of --out instead of generating")
+    parser.add_argument("--export", choices=("freihand", "coco", "preview"),
+                        help="export the finished samples of --out instead of generating "
+                             "(preview: a PNG contact sheet with keypoints and masks drawn)")
     parser.add_argument("--export-to", metavar="PATH",
-                        help="destination of --export (folder for freihand, file for coco)")
+                        help="destination of --export (folder for freihand, file for coco, "
+                             ".png for preview)")
+    parser.add_argument("--preview-count", type=int, default=8, metavar="N",
+                        help="samples on the preview sheet (default 8, the first finished)")
     parser.add_argument("--worker-limit", type=int, default=None, help=argparse_hidden())
 
 
@@ -59,6 +63,12 @@ def _export(args):
 
     if not args.export_to:
         raise HandRigError("--export needs --export-to PATH", where="--export-to")
+    if args.export == "preview":
+        from ..render.preview import dataset_preview
+
+        n = dataset_preview(args.out, args.export_to, count=args.preview_count)
+        print(f"preview of {n} samples: {args.export_to}")
+        return 0
     anns = export.iter_annotations(args.out)
     if args.export == "freihand":
         n = export.freihand(anns, args.export_to)

@@ -15,8 +15,6 @@ import logging
 import time
 from pathlib import Path
 
-import numpy as np
-
 from ..core.dataset.sequence import parse_sequence
 from ..core.errors import HandRigError
 
@@ -52,39 +50,11 @@ def contact_sheet(frames, path, columns=6, tile=160):
     tile : int
         Tile size in pixels (frames are resampled to it, nearest neighbour).
     """
-    import bpy
+    from ..core.dataset import overlay
+    from .png import read_png, write_png
 
-    from .scene import _tmp_beside
-
-    rows = -(-len(frames) // columns)
-    sheet = np.ones((rows * tile, columns * tile, 4), dtype=np.float32)
-    for k, f in enumerate(frames):
-        img = bpy.data.images.load(str(f), check_existing=False)
-        try:
-            w, h = img.size
-            px = np.empty(w * h * img.channels, dtype=np.float32)
-            img.pixels.foreach_get(px)
-        finally:
-            bpy.data.images.remove(img)
-        px = px.reshape(h, w, -1)
-        iy = (np.arange(tile) * h // tile)
-        ix = (np.arange(tile) * w // tile)
-        t = px[iy][:, ix]
-        if t.shape[2] == 3:
-            t = np.concatenate([t, np.ones(t.shape[:2] + (1,), np.float32)], axis=2)
-        r, c = divmod(k, columns)
-        y0 = (rows - 1 - r) * tile  # Blender images are stored bottom-up
-        sheet[y0:y0 + tile, c * tile:(c + 1) * tile] = t
-    img = bpy.data.images.new("hand_rig_contact_sheet", columns * tile, rows * tile, alpha=False)
-    try:
-        img.pixels.foreach_set(sheet.ravel())
-        tmp = _tmp_beside(path)
-        img.filepath_raw = tmp
-        img.file_format = "PNG"
-        img.save()
-        Path(tmp).replace(path)
-    finally:
-        bpy.data.images.remove(img)
+    tiles = [overlay.resize_nearest(read_png(f)[..., :3], (tile, tile)) for f in frames]
+    write_png(overlay.contact_sheet(tiles, columns, gap=0), path)
 
 
 def make_video(frames, path, fps=12):

@@ -453,7 +453,12 @@ def build_standin_skin(arm_ob, skeleton, collection):
 
 
 def add_mask_attribute(skin_ob, skeleton):
-    """Per-corner grey colour = the link of the vertex's strongest group (mask pass).
+    """Per-corner grey colour of the mask pass: one link per face.
+
+    A vertex's link is its strongest vertex group named after a bone; a face's is the
+    most common link of its vertices (the lower link index on a tie). Every corner of a
+    face gets the face's grey, so the colour is constant over each face: a face between
+    two link surfaces never shows an in-between grey, i.e. the id of a third link.
 
     Parameters
     ----------
@@ -479,7 +484,13 @@ def add_mask_attribute(skin_ob, skeleton):
         MASK_ATTRIBUTE, "FLOAT_COLOR", "CORNER")
     loops = np.empty(len(mesh.loops), dtype=np.int32)
     mesh.loops.foreach_get("vertex_index", loops)
-    greys = np.array([mask_grey(k) for k in range(len(LINK_NAMES))])[link[loops]]
+    totals = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", totals)
+    face_of_loop = np.repeat(np.arange(len(totals)), totals)  # loops are stored by face
+    votes = np.zeros((len(totals), len(LINK_NAMES)), dtype=np.int64)
+    np.add.at(votes, (face_of_loop, link[loops]), 1)
+    face_link = np.argmax(votes, axis=1)
+    greys = np.array([mask_grey(k) for k in range(len(LINK_NAMES))])[face_link[face_of_loop]]
     col = np.repeat(greys[:, None], 4, axis=1)
     col[:, 3] = 1.0
     attr.data.foreach_set("color", col.astype(np.float32).ravel())

@@ -101,6 +101,52 @@ def test_dataset_files_and_projection_match_blender(bpy_module, wb_dataset):
     assert abs(np.median(depth[hand]) - np.median(xyz[:, 2])) < 0.05
 
 
+def test_mask_pixels_are_the_link_of_the_face_seen_there(bpy_module, tmp_path):
+    """One id per face (never an in-between grey): each pixel shows its face's link."""
+    from mathutils import Vector
+
+    from hand_rig.render.scene import MASK_ATTRIBUTE, RenderScene, mask_grey
+
+    n = 96
+    sc = RenderScene({"resolution": [n, n], "engine": "WORKBENCH", "samples": 1,
+                      "passes": ["image", "mask"], "transparent": False})
+    skin = sc.skins["R"][0]
+    me = skin.data
+    col = np.empty(4 * len(me.loops), dtype=np.float32)
+    me.color_attributes[MASK_ATTRIBUTE].data.foreach_get("color", col)
+    greys = np.array([mask_grey(k) for k in range(len(LINK_NAMES))])
+    corner_id = np.argmin(np.abs(col[0::4, None] - greys[None]), axis=1) + 1
+    face_id = []
+    for poly in me.polygons:
+        ids = {int(corner_id[i]) for i in poly.loop_indices}
+        assert len(ids) == 1, poly.index
+        face_id.append(ids.pop())
+    pose = np.radians(np.zeros(31))
+    kp = keypoints(sc.skeletons["R"], pose)
+    sc.pose("R", pose)
+    c = kp.mean(axis=0)
+    cam = Camera(look_at(c + [0.05, -0.1, 0.35], c), 50.0, 36.0, n, n)
+    sc.set_camera(cam)
+    sc.render({"image": tmp_path / "i.png", "mask": tmp_path / "m.png"}, kp, cam)
+    mask = np.round(_png(bpy_module, tmp_path / "m.png")[..., 0] * 255).astype(int)
+    ev = skin.evaluated_get(sc.scene.view_layers[0].depsgraph)
+    inv = np.linalg.inv(np.array(ev.matrix_world))
+    m = np.array(cam.matrix_world)
+    rows, cols = np.mgrid[0:n, 0:n]
+    d_cam = np.stack([cols.ravel() + 0.5, rows.ravel() + 0.5, np.ones(n * n)], 1) @ \
+        np.linalg.inv(cam.K).T * [1.0, -1.0, -1.0]  # OpenCV to Blender camera axes
+    d_obj = d_cam @ (inv[:3, :3] @ m[:3, :3]).T
+    o_obj = Vector(inv[:3, :3] @ m[:3, 3] + inv[:3, 3])
+    seen, agree = 0, 0
+    for k, d in enumerate(d_obj):
+        hit, _, _, face = ev.ray_cast(o_obj, Vector(d))
+        if hit:
+            seen += 1
+            agree += mask.flat[k] == face_id[face]
+    assert seen > 0.2 * n * n and len(set(np.unique(mask).tolist()) - {0}) >= 12
+    assert agree / seen > 0.99, agree / seen
+
+
 def test_visibility_agrees_with_the_mask(bpy_module, wb_dataset):
     out, _, _ = wb_dataset
     agree = total = 0
@@ -505,3 +551,41 @@ def test_ray_rendered_dataset_matches_one_process(bpy_module, tmp_path):
         assert (tmp_path / "ray" / rel).read_bytes() == (tmp_path / "one" / rel).read_bytes()
     vis = json.loads((tmp_path / "ray" / rel).read_text())["visible"]
     assert len(vis) == 21 and all(isinstance(v, bool) for v in vis) and any(vis)  # rendered
+
+
+def test_dataset_preview_sheet_and_its_errors(bpy_module, wb_dataset, tmp_path, capsys):
+    from hand_rig.cli import main
+    from hand_rig.core.dataset import overlay
+    from hand_rig.render.png import read_png
+    from hand_rig.render.preview import dataset_preview
+
+    out, _, _ = wb_dataset
+    sheet = tmp_path / "sheet.png"
+    assert main(["dataset", "--out", str(out), "--export", "preview", "--export-to",
+                 str(sheet), "--preview-count", "2"]) == 0
+    assert "preview of 2 samples" in capsys.readouterr().out
+    px = read_png(sheet)[..., :3]
+    # 2 samples x (image + mask) in one row of 192-pixel tiles, 2-pixel gaps.
+    assert px.shape == (192, 4 * 192 + 3 * 2, 3)
+    green = np.abs(px - overlay.VISIBLE_RGB).max(axis=2) < 0.02
+    assert green.sum() > 20  # visible keypoints drawn
+    assert not list(tmp_path.glob(".*tmp*"))
+    # Errors: each named, nothing written.
+    with pytest.raises(HandRigError, match=r"sheet\.jpg: expected a \.png file"):
+        dataset_preview(out, tmp_path / "sheet.jpg")
+    with pytest.raises(HandRigError, match=r"nowhere: folder does not exist"):
+        dataset_preview(out, tmp_path / "nowhere" / "s.png")
+    with pytest.raises(HandRigError, match=r"count: expected an integer between 1 and 1000"):
+        dataset_preview(out, tmp_path / "s.png", count=0)
+    with pytest.raises(HandRigError, match=r"not a hand_rig dataset directory"):
+        dataset_preview(tmp_path, tmp_path / "s.png")
+    bare = tmp_path / "bare"
+    generate(bare, count=1, seed=1, config=parse_config({}))  # annotations only
+    with pytest.raises(HandRigError, match=r"sample 0: no rendered image \(generated with "
+                                           r"--annotations-only\?\)"):
+        dataset_preview(bare, tmp_path / "s.png")
+    empty = tmp_path / "empty"
+    generate(empty, count=1, seed=1, config=parse_config({}), limit=0)
+    with pytest.raises(HandRigError, match=r"the dataset has no finished sample yet"):
+        dataset_preview(empty, tmp_path / "s.png")
+    assert not (tmp_path / "s.png").exists() and not (tmp_path / "sheet.jpg").exists()

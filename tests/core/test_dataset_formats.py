@@ -437,3 +437,61 @@ def test_exr_reader_refuses_what_it_cannot_read(tmp_path):
     p.write_bytes(bytes(half))
     with pytest.raises(HandRigError, match=r"unknown OpenEXR pixel type"):
         read_exr(p)
+
+
+# -- preview pictures --------------------------------------------------------------------
+def test_keypoint_bones_join_the_wrist_to_each_digit_then_along_it():
+    from hand_rig.core.dataset.overlay import keypoint_bones
+    from hand_rig.core.skeleton import KEYPOINT_NAMES
+
+    bones = keypoint_bones()
+    assert len(bones) == 20 and len(set(bones)) == 20
+    from_wrist = [KEYPOINT_NAMES[j] for i, j in bones if i == 0]
+    assert [n.split(".")[0] for n in from_wrist] == ["thumb", "index", "middle", "ring",
+                                                      "little"]
+    for i, j in bones:
+        assert i == 0 or KEYPOINT_NAMES[i].split(".")[0] == KEYPOINT_NAMES[j].split(".")[0]
+
+
+def test_keypoints_are_drawn_green_visible_red_occluded_with_bones():
+    from hand_rig.core.dataset import overlay
+
+    img = np.zeros((60, 80, 3))
+    uv = np.full((21, 2), np.nan)
+    uv[0], uv[1], uv[2] = (10.5, 10.5), (40.5, 10.5), (40.5, 40.5)
+    uv[3] = (500.0, 500.0)  # outside the image: skipped
+    vis = [True, False, True] + [True] * 18
+    overlay.draw_keypoints(img, uv, vis, radius=2.0, width=1.0)
+    assert np.allclose(img[10, 10], overlay.VISIBLE_RGB)
+    assert np.allclose(img[10, 40], overlay.OCCLUDED_RGB)
+    assert np.allclose(img[40, 40], overlay.VISIBLE_RGB)
+    assert np.allclose(img[10, 25], overlay.BONE_RGB)  # wrist - thumb.mcp
+    assert np.allclose(img[25, 40], overlay.BONE_RGB)  # thumb.mcp - thumb.ip
+    assert np.allclose(img[25, 25], 0.0)  # no bone wrist - thumb.ip
+    drawn = (img != 0).any(axis=2).sum()
+    assert 60 < drawn < 200
+    with pytest.raises(HandRigError, match=r"keypoints_px: expected 21 keypoints"):
+        overlay.draw_keypoints(img, uv[:5], None)
+
+
+def test_mask_colours_and_contact_sheet():
+    from hand_rig.core.dataset import overlay
+    from hand_rig.core.skeleton import LINK_NAMES
+
+    pal = overlay.mask_colours()
+    assert pal.shape == (21, 3) and np.allclose(pal[0], 0.0)
+    assert len({tuple(np.round(c, 3)) for c in pal}) == 21  # every link its own colour
+    ids = np.array([[0, 1], [20, 7]])
+    assert np.allclose(overlay.colour_mask(ids)[1, 0], pal[20])
+    with pytest.raises(HandRigError, match=rf"mask: mask value 21 is no link id \(0..{len(LINK_NAMES)}\)"):
+        overlay.colour_mask(np.array([[21]]))
+    tiles = [np.full((4, 4, 3), k / 5.0) for k in range(5)]
+    sheet = overlay.contact_sheet(tiles, columns=3, gap=1)
+    assert sheet.shape == (9, 14, 3)
+    assert np.allclose(sheet[5:, 5:9], 0.8) and np.allclose(sheet[5:, 10:], 1.0)  # blank slot
+    with pytest.raises(HandRigError, match="tiles: nothing to show"):
+        overlay.contact_sheet([], 3)
+    ann = {"keypoints_px": np.full((21, 2), 2.0).tolist(), "visible": [True] * 21}
+    t = overlay.sample_tiles(np.zeros((8, 8, 3)), ann, 32, mask=np.zeros((8, 8), int))
+    assert len(t) == 2 and t[0].shape == t[1].shape == (32, 32, 3)
+    assert np.allclose(t[0][8, 8], overlay.VISIBLE_RGB)  # (2, 2) px scaled by 4
