@@ -170,7 +170,7 @@ def placement_from_armature(ob):
 
 
 def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpendicular=False,
-                      use_subsurf=False, subsurf_levels=1, use_preserve_volume=True,
+                      use_subsurf=False, subsurf_levels=1, use_preserve_volume=False,
                       joint_blend=0.0, surface_blend=0.0, smooth_blend=0.0, report=None):
     """Build the skin mesh of an armature from an imported scan cloud object.
 
@@ -190,7 +190,10 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
     subsurf_levels : int
         Its viewport/render levels.
     use_preserve_volume : bool
-        Armature modifier's Preserve Volume (dual quaternions).
+        Armature modifier's Preserve Volume (dual quaternions; the core's
+        ``quality.deform(..., preserve_volume=True)``). Off by default: no effect on
+        rigid weights, and with the blended ones it stretches the skin more in strong
+        bends (bones more than 180 degrees apart flip; docs/skin.md).
     joint_blend : float
         Blend the weights across moving joints (link widths); 0 = rigid, weight 1.0.
     surface_blend : float
@@ -350,8 +353,10 @@ class HANDRIG_OT_build_skin(bpy.types.Operator):
         description="Section each digit perpendicular to its links (better thumb)")
     use_subsurf: BoolProperty(name="Subdivision Surface", default=False,
                               description="Smooth the skin (the paper's future work)")
-    use_preserve_volume: BoolProperty(name="Preserve Volume", default=True,
-                                      description="Dual-quaternion skinning at the joints")
+    use_preserve_volume: BoolProperty(
+        name="Preserve Volume", default=False,
+        description="Dual-quaternion skinning at the joints (no effect on rigid weights; "
+                    "with the blends it stretches the skin more in a fist)")
     joint_blend: FloatProperty(
         name="Joint Blend", default=0.0, min=0.0, max=3.0,
         description="Blend weights across moving joints over this many link widths "

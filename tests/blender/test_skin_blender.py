@@ -68,7 +68,8 @@ def test_build_skin_on_armature(bpy_module, scene, placement):
             ref.labels[v.index]]
     mods = [m.type for m in skin.modifiers]
     assert mods == ["ARMATURE", "SUBSURF"]
-    assert skin.modifiers[0].object == arm and skin.modifiers[0].use_deform_preserve_volume
+    # Preserve Volume is off by default (it only stretches the blended weights more).
+    assert skin.modifiers[0].object == arm and not skin.modifiers[0].use_deform_preserve_volume
     assert skin.parent == arm
 
 
@@ -259,3 +260,38 @@ def test_smooth_blend_weights_and_deformation(bpy_module, scene, placement):
     ev.to_mesh_clear()
     core = deform(mesh, sk, fist, (links, w))
     assert np.max(np.linalg.norm(co.reshape(-1, 3) - core, axis=1)) < 1e-4
+
+
+def test_preserve_volume_deforms_as_the_core_dual_quaternions(bpy_module, scene, placement):
+    """Preserve Volume on, blended weights, fist: Blender's skin is the core's DQS."""
+    from hand_rig.blender.skin_ops import build_skin_object, import_scans, placement_from_armature
+    from hand_rig.core.skin.weights import smooth_weights
+
+    bpy = bpy_module
+    scans = import_scans(bpy.context, str(SAMPLE / "palmar.npz"))
+    arm = _hand(placement)
+    arm.data["hand_rig_live"] = False
+    skin = build_skin_object(bpy.context, arm, scans, smooth_blend=1.0,
+                             use_preserve_volume=True)
+    assert skin.modifiers["Armature"].use_deform_preserve_volume
+    sk = placement_from_armature(arm)
+    mesh = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", sk).mesh
+    weights = smooth_weights(mesh, sk, 1.0)
+    fist = named_poses()["fist"]
+    eul = np.radians(link_euler_deg(placement, fist))
+    for li, name in enumerate(placement.bone_names):
+        pb = arm.pose.bones[name]
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = eul[li]
+    bpy.context.view_layer.update()
+    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = ev.to_mesh()
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    ev.to_mesh_clear()
+    co = co.reshape(-1, 3)
+    dqs = deform(mesh, sk, fist, weights, preserve_volume=True)
+    assert np.max(np.linalg.norm(co - dqs, axis=1)) < 1e-4
+    # Not the linear blend: the two differ by millimetres in the fist.
+    lbs = deform(mesh, sk, fist, weights)
+    assert np.max(np.linalg.norm(co - lbs, axis=1)) > 2e-3

@@ -427,3 +427,74 @@ def test_smooth_weights_errors(sample_result):
         smooth_weights(mesh, sk, 1.0, band=0.0)
     with pytest.raises(HandRigError, match=r"min_weight: must be between 0 and 0\.05"):
         smooth_weights(mesh, sk, 1.0, min_weight=0.5)
+
+
+def test_dual_quaternion_skinning_blends_rigid_motions():
+    """DQS (Blender's Preserve Volume): rigid bones move rigidly, a 50/50 blend of a bend
+    keeps its distance from the joint (the linear blend pulls it in), and weights whose
+    bones are over 180 degrees apart take the short way round."""
+    from types import SimpleNamespace
+
+    from hand_rig.core.skin.quality import _dquat_blend, _matrix_to_dquat
+
+    def bend(deg, centre):
+        c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+        m = np.eye(4)
+        m[:3, :3] = [[1, 0, 0], [0, c, -s], [0, s, c]]
+        m[:3, 3] = centre - m[:3, :3] @ centre
+        return m
+
+    centre = np.array([0.0, 0.01, 0.02])
+    rng = np.random.default_rng(0)
+    mats = np.stack([np.eye(4), bend(90.0, centre), bend(240.0, centre), bend(-170.0, centre)])
+    q, e = _matrix_to_dquat(mats)
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0) and np.allclose(q[0], [1, 0, 0, 0])
+    pts = rng.normal(scale=0.05, size=(4, 3))
+    for b in range(4):  # one bone (or the same bone twice): its matrix exactly
+        one = _dquat_blend(mats, np.full((4, 2), b), np.array([[0.3, 0.7]] * 4), pts)
+        assert np.allclose(one, pts @ mats[b, :3, :3].T + mats[b, :3, 3], atol=1e-12)
+    p = centre + [0.0, 0.03, 0.0]
+    half = _dquat_blend(mats, np.array([[0, 1]]), np.array([[0.5, 0.5]]), p[None])[0]
+    assert np.linalg.norm(half - centre) == pytest.approx(0.03, abs=1e-12)
+    assert np.allclose(half, bend(45.0, centre)[:3, :3] @ p + bend(45.0, centre)[:3, 3])
+    lin = 0.5 * p + 0.5 * (mats[1, :3, :3] @ p + mats[1, :3, 3])
+    assert np.linalg.norm(lin - centre) == pytest.approx(0.03 * np.cos(np.radians(45)))
+    # 240 degrees from the first bone: 10 % of the first bone turns the vertex on, past
+    # 240 degrees (the first bone's quaternion flipped, as Blender's add_weighted_dq_dq
+    # does), not back towards 0 as the linear blend would.
+    far = _dquat_blend(mats, np.array([[2, 0]]), np.array([[0.9, 0.1]]), p[None])[0]
+    h = np.radians(120.0)
+    deg = np.degrees(2 * np.arctan2(0.9 * np.sin(h), 0.9 * np.cos(h) - 0.1))
+    assert 250.0 < deg < 251.0
+    want = bend(deg, centre)
+    assert np.allclose(far, want[:3, :3] @ p + want[:3, 3], atol=1e-12)
+    # Rigid weights: the same with either skinning; deform() takes the option.
+    mesh = SimpleNamespace(vertices=pts, labels=np.zeros(4, np.int64))
+    sk = Skeleton.default()
+    fist = named_poses()["fist"]
+    assert np.array_equal(deform(mesh, sk, fist), deform(mesh, sk, fist, None, True))
+
+
+def test_preserve_volume_with_the_blended_weights(sample_result):
+    """The figures of docs/skin.md: DQS keeps the spread within 2x but not the fist, where
+    the diffused weights reach bones over 180 degrees away; assess() takes the option."""
+    from hand_rig.core.skin.quality import stretch
+    from hand_rig.core.skin.weights import smooth_weights, surface_weights
+
+    res, truth, _ = sample_result
+    mesh, sk = res.mesh, res.skeleton
+    smooth = smooth_weights(mesh, sk)
+    lbs = stretch(mesh, sk, weights=smooth)
+    dqs = stretch(mesh, sk, weights=smooth, preserve_volume=True)
+    assert dqs["spread"]["max_stretch"] <= 2.0
+    assert dqs["fist"]["max_stretch"] > 2.0 > lbs["fist"]["max_stretch"]
+    assert dqs["fist"]["edges_over_2"] > 0 and dqs["fist"]["boundary_loops"] == 1
+    surf = stretch(mesh, sk, weights=surface_weights(mesh, sk), preserve_volume=True)
+    assert surf["spread"]["max_stretch"] <= 2.0 < surf["fist"]["max_stretch"] < 2.5
+    poses = {"fist": named_poses()["fist"]}
+    q = assess(res.mesh, res.skeleton, truth, poses=poses, smooth_blend=1.0,
+               preserve_volume=True)
+    assert q["motion_smooth"]["preserve_volume"] is True
+    assert q["motion_smooth"]["fist"]["max_stretch"] == pytest.approx(
+        dqs["fist"]["max_stretch"])
+    assert q["motion"]["fist"]["max_stretch"] > 5.0  # rigid: the same either way

@@ -6,8 +6,9 @@
 * Link labels: each vertex against the label of the nearest ground-truth sample.
 * Topology counts (see :func:`.section.mesh_topology`).
 * Continuity under motion: the mesh skinned with the core forward kinematics, rigidly
-  (one link per vertex, the paper) or with blended weights (:mod:`.weights`); the
-  largest edge stretch, where it is, and the boundary loops per pose.
+  (one link per vertex, the paper) or with blended weights (:mod:`.weights`), by linear
+  blend or by dual quaternions (Blender's Armature modifier without / with Preserve
+  Volume); the largest edge stretch, where it is, and the boundary loops per pose.
 """
 
 from __future__ import annotations
@@ -206,8 +207,94 @@ def named_poses():
     return {"fist": fist, "spread": spread}
 
 
-def deform(mesh, skeleton, joint_deg, weights=None):
-    """Move the vertices with their links, as Blender's Armature modifier (linear blend).
+def _matrix_to_dquat(m):
+    """Unit dual quaternions ``(w, x, y, z)`` of rigid 4 x 4 matrices.
+
+    As Blender's ``mat4_to_dquat`` for a matrix without scale: the rotation quaternion
+    ``q`` and the dual part ``0.5 (0, t) q``.
+
+    Parameters
+    ----------
+    m : numpy.ndarray
+        ``(L, 4, 4)`` rigid transforms.
+
+    Returns
+    -------
+    quat, dual : numpy.ndarray
+        ``(L, 4)`` each.
+    """
+    r = m[:, :3, :3]
+    tr = np.trace(r, axis1=1, axis2=2)
+    # Shepperd: the largest of 4w^2, 4x^2, 4y^2, 4z^2 picks a well-conditioned formula.
+    cand = np.stack([tr, r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]], axis=1)
+    pick = np.argmax(cand, axis=1)
+    q = np.empty((len(m), 4))
+    for k in range(4):
+        s = pick == k
+        a = r[s]
+        if k == 0:
+            w = 0.5 * np.sqrt(np.maximum(1.0 + tr[s], 0.0))
+            q[s] = np.stack([w, (a[:, 2, 1] - a[:, 1, 2]) / (4 * w),
+                             (a[:, 0, 2] - a[:, 2, 0]) / (4 * w),
+                             (a[:, 1, 0] - a[:, 0, 1]) / (4 * w)], axis=1)
+        else:
+            i, j, h = k - 1, k % 3, (k + 1) % 3
+            c = 0.5 * np.sqrt(np.maximum(1.0 + a[:, i, i] - a[:, j, j] - a[:, h, h], 0.0))
+            row = np.empty((len(a), 4))
+            row[:, 0] = (a[:, h, j] - a[:, j, h]) / (4 * c)
+            row[:, 1 + i] = c
+            row[:, 1 + j] = (a[:, j, i] + a[:, i, j]) / (4 * c)
+            row[:, 1 + h] = (a[:, h, i] + a[:, i, h]) / (4 * c)
+            q[s] = row
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    t = m[:, :3, 3]
+    dual = 0.5 * np.stack([
+        -(t[:, 0] * q[:, 1] + t[:, 1] * q[:, 2] + t[:, 2] * q[:, 3]),
+        t[:, 0] * q[:, 0] + t[:, 1] * q[:, 3] - t[:, 2] * q[:, 2],
+        -t[:, 0] * q[:, 3] + t[:, 1] * q[:, 0] + t[:, 2] * q[:, 1],
+        t[:, 0] * q[:, 2] - t[:, 1] * q[:, 1] + t[:, 2] * q[:, 0]], axis=1)
+    return q, dual
+
+
+def _dquat_blend(skin, links, w, vertices):
+    """Dual-quaternion skinning as Blender's Armature modifier with Preserve Volume.
+
+    Per vertex, the bones' dual quaternions are added in the order of the vertex's groups
+    (``add_weighted_dq_dq``: each one's sign flipped where its rotation part points away
+    from the running sum), and the sum is applied unnormalised as ``mul_v3m3_dq`` does:
+    ``p' = (|q|^2 R(q/|q|) p + 2 vec(e q*)) / |q|^2`` (``q``: rotation part, ``e``: dual
+    part; the weights' total cancels).
+    """
+    quat, dual = _matrix_to_dquat(skin)
+    sq = np.zeros((len(vertices), 4))
+    se = np.zeros((len(vertices), 4))
+    for k in range(links.shape[1]):
+        qk, ek = quat[links[:, k]], dual[links[:, k]]
+        wk = np.where(np.einsum("vi,vi->v", qk, sq) < 0, -w[:, k], w[:, k])[:, None]
+        sq += wk * qk
+        se += wk * ek
+    a, x, y, z = sq.T
+    e0, e1, e2, e3 = se.T
+    rot = np.empty((len(vertices), 3, 3))
+    rot[:, 0, 0] = a * a + x * x - y * y - z * z
+    rot[:, 0, 1] = 2 * (x * y - a * z)
+    rot[:, 0, 2] = 2 * (x * z + a * y)
+    rot[:, 1, 0] = 2 * (x * y + a * z)
+    rot[:, 1, 1] = a * a + y * y - x * x - z * z
+    rot[:, 1, 2] = 2 * (y * z - a * x)
+    rot[:, 2, 0] = 2 * (x * z - a * y)
+    rot[:, 2, 1] = 2 * (y * z + a * x)
+    rot[:, 2, 2] = a * a + z * z - x * x - y * y
+    t = 2 * np.stack([-e0 * x + a * e1 - e2 * z + y * e3,
+                      -e0 * y + e1 * z - x * e3 + a * e2,
+                      -e0 * z + x * e2 + a * e3 - e1 * y], axis=1)
+    len2 = np.einsum("vi,vi->v", sq, sq)
+    inv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 1.0)
+    return (np.einsum("vij,vj->vi", rot, vertices) + t) * inv[:, None]
+
+
+def deform(mesh, skeleton, joint_deg, weights=None, preserve_volume=False):
+    """Move the vertices with their links, as Blender's Armature modifier.
 
     Parameters
     ----------
@@ -220,6 +307,11 @@ def deform(mesh, skeleton, joint_deg, weights=None):
         ``(links (V, K), weights (V, K))`` from :func:`.weights.joint_weights`,
         :func:`.weights.surface_weights` or :func:`.weights.smooth_weights`; default
         rigid (each vertex with its label, weight 1.0).
+    preserve_volume : bool
+        False: linear blend of the bones' matrices (the modifier without Preserve
+        Volume). True: dual-quaternion blend, as the modifier with Preserve Volume (the
+        bones' dual quaternions added in the column order of ``weights``, the order in
+        which the vertex groups are written). Rigid weights move the same either way.
 
     Returns
     -------
@@ -230,13 +322,16 @@ def deform(mesh, skeleton, joint_deg, weights=None):
     skin = world @ np.linalg.inv(skeleton.rest)  # (L, 4, 4)
     if weights is None:
         m = skin[mesh.labels]
+    elif preserve_volume:
+        links, w = weights
+        return _dquat_blend(skin, np.asarray(links), np.asarray(w, float), mesh.vertices)
     else:
         links, w = weights
         m = np.einsum("vk,vkij->vij", w, skin[links])
     return np.einsum("vij,vj->vi", m[:, :3, :3], mesh.vertices) + m[:, :3, 3]
 
 
-def stretch(mesh, skeleton, poses=None, weights=None):
+def stretch(mesh, skeleton, poses=None, weights=None, preserve_volume=False):
     """Edge stretch and boundary loops of the skinned mesh in some poses.
 
     Parameters
@@ -247,6 +342,8 @@ def stretch(mesh, skeleton, poses=None, weights=None):
         Name -> ``(25,)`` degrees; default :func:`named_poses`.
     weights : tuple, optional
         As for :func:`deform`; default rigid (the paper).
+    preserve_volume : bool
+        Dual-quaternion skinning (:func:`deform`), as Blender's Preserve Volume.
 
     Returns
     -------
@@ -264,7 +361,7 @@ def stretch(mesh, skeleton, poses=None, weights=None):
     loops0 = mesh_topology(f, len(mesh.vertices))["boundary_loops"]
     out = {}
     for name, q in poses.items():
-        v = deform(mesh, skeleton, q, weights)
+        v = deform(mesh, skeleton, q, weights, preserve_volume)
         ratio = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) / rest
         w = int(np.argmax(ratio))
         out[name] = {"max_stretch": float(ratio.max()),
@@ -278,7 +375,7 @@ def stretch(mesh, skeleton, poses=None, weights=None):
 
 
 def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0,
-           smooth_blend=0.0):
+           smooth_blend=0.0, preserve_volume=False):
     """All quality figures of a mesh (JSON-ready).
 
     Parameters
@@ -300,11 +397,16 @@ def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0
         Also the motion figures with :func:`.weights.smooth_weights` (``motion_smooth``,
         surface weights of band 1.0 diffused over ``smooth_blend`` median link widths);
         0 = not reported.
+    preserve_volume : bool
+        Skin the blended figures with dual quaternions (:func:`deform`, as Blender's
+        Preserve Volume) instead of the linear blend; each blended block says which
+        (``preserve_volume``). The rigid figures (``motion``) are the same either way.
 
     Returns
     -------
     dict
     """
+    pv = bool(preserve_volume)
     tp = np.asarray(truth["points"], float)
     exclude = None
     if "surf_cut_point" in truth:
@@ -317,14 +419,14 @@ def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0
     out["motion"] = stretch(mesh, skeleton, poses)
     if joint_blend:
         out["motion_blended"] = stretch(mesh, skeleton, poses,
-                                        joint_weights(mesh, skeleton, joint_blend))
-        out["motion_blended"]["joint_blend"] = joint_blend
+                                        joint_weights(mesh, skeleton, joint_blend), pv)
+        out["motion_blended"].update(joint_blend=joint_blend, preserve_volume=pv)
     if surface_blend:
         out["motion_surface"] = stretch(mesh, skeleton, poses,
-                                        surface_weights(mesh, skeleton, surface_blend))
-        out["motion_surface"]["surface_blend"] = surface_blend
+                                        surface_weights(mesh, skeleton, surface_blend), pv)
+        out["motion_surface"].update(surface_blend=surface_blend, preserve_volume=pv)
     if smooth_blend:
         out["motion_smooth"] = stretch(mesh, skeleton, poses,
-                                       smooth_weights(mesh, skeleton, smooth_blend))
-        out["motion_smooth"]["smooth_blend"] = smooth_blend
+                                       smooth_weights(mesh, skeleton, smooth_blend), pv)
+        out["motion_smooth"].update(smooth_blend=smooth_blend, preserve_volume=pv)
     return out
