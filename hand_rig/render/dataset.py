@@ -66,7 +66,8 @@ class DatasetRenderer:
         sc.set_light(look_at(centre + d, centre), li["strength"])
         sc.set_skin(sample.skin_rgb)
         sc.set_background(sample.background_rgb, li["ambient"])
-        out = sc.render(paths, np.asarray(sample.keypoints_world), sample.camera, sample.scale)
+        out = sc.render(paths, np.asarray(sample.keypoints_world), sample.camera, sample.scale,
+                        projected=sample.projected)
         if sc.n_rendered % PURGE_EVERY == 0:
             n = sc.purge()
             if n:

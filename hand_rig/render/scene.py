@@ -151,11 +151,12 @@ def _tmp_beside(path):
     file first (``mkstemp`` costs a quarter of a millisecond per image); Blender's image
     writer creates it with the mode a plain ``open()`` gives.
     """
-    path = Path(path)
+    folder, name = os.path.split(os.fspath(path))
+    stem, ext = os.path.splitext(name)
     pid = os.getpid()
     if _TMP_TOKEN[0] != pid:
         _TMP_TOKEN[:] = [pid, f"{socket.gethostname()}-{pid}-{secrets.token_hex(4)}"]
-    return str(path.parent / f".{path.stem}.{_TMP_TOKEN[1]}-{next(_TMP_COUNT)}.tmp{path.suffix}")
+    return os.path.join(folder, f".{stem}.{_TMP_TOKEN[1]}-{next(_TMP_COUNT)}.tmp{ext}")
 
 
 def _scratch_dir():
@@ -736,15 +737,20 @@ class RenderScene:
     def set_skin(self, rgb):
         """Skin albedo (linear RGB in 0..1)."""
         col = (float(rgb[0]), float(rgb[1]), float(rgb[2]), 1.0)
-        self._base_color.default_value = col
-        self.material.diffuse_color = col
+        # Only what the engine reads (each write runs Blender's update callbacks).
+        if self.settings["engine"] == "WORKBENCH":
+            self.material.diffuse_color = col
+        else:
+            self._base_color.default_value = col
 
     def set_background(self, rgb, ambient):
         """Background seen by the camera (RGB) and ambient light strength."""
         bg = (float(rgb[0]), float(rgb[1]), float(rgb[2]))
-        self._bg_color.default_value = (*bg, 1.0)
-        self._amb_strength.default_value = float(ambient)
-        self.scene.world.color = bg  # WORKBENCH background
+        if self.settings["engine"] == "WORKBENCH":
+            self.scene.world.color = bg  # its background; it has no ambient strength
+        else:
+            self._bg_color.default_value = (*bg, 1.0)
+            self._amb_strength.default_value = float(ambient)
         self._bg = bg
 
     def set_light(self, matrix_world, strength):
@@ -812,7 +818,7 @@ class RenderScene:
         self.scene.view_layers[0].update()
         return np.array(self.hands[side].matrix_world, dtype=np.float64)
 
-    def render(self, paths, keypoints_world, camera, scale=1.0):
+    def render(self, paths, keypoints_world, camera, scale=1.0, projected=None):
         """Render the passes of the current state; return keypoint visibility.
 
         Parameters
@@ -825,6 +831,8 @@ class RenderScene:
             The camera set with :meth:`set_camera`.
         scale : float
             Hand scale (for the visibility tolerance).
+        projected : tuple of numpy.ndarray, optional
+            ``camera.project(keypoints_world)`` if the caller has it already.
 
         Returns
         -------
@@ -834,7 +842,7 @@ class RenderScene:
         """
         sc = self.scene
         ENCODE_S[0] = 0.0
-        uv, xyz = camera.project(keypoints_world)
+        uv, xyz = camera.project(keypoints_world) if projected is None else projected
         w, h = self.settings["resolution"]
         ok, row, col = depth_pixels(xyz, uv, (h, w))
         t0 = time.perf_counter()

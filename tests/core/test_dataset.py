@@ -304,3 +304,13 @@ def test_cli_export_and_missing_arguments(tmp_path, capsys):
     assert "--export-to: --export needs --export-to PATH" in capsys.readouterr().err
     assert main(["dataset", "--out", str(d)]) == 2
     assert "--count: required" in capsys.readouterr().err
+
+
+def test_a_worker_stops_for_recycling_when_its_memory_grew(tmp_path):
+    cfg = parse_config({})
+    # Any growth (even none) exceeds -1 MB: the worker stops after its first sample ...
+    res = generate(tmp_path, count=5, seed=1, config=cfg, max_rss_growth_mb=-1.0)
+    assert res["written"] == 1 and res["remaining"] == 4
+    # ... and a resumed one carries on where it stopped.
+    res = generate(tmp_path, count=5, seed=1, config=cfg, resume=True)
+    assert res["finished_before"] == 1 and res["written"] == 4 and res["remaining"] == 0

@@ -30,7 +30,7 @@ def _r(a, digits):
     return out
 
 
-def keypoint_block(keypoints_world, camera, visible=None):
+def keypoint_block(keypoints_world, camera, visible=None, projected=None):
     """Keypoints in world, camera and pixel coordinates with visibility.
 
     Parameters
@@ -40,12 +40,14 @@ def keypoint_block(keypoints_world, camera, visible=None):
     camera : Camera
     visible : sequence of bool, optional
         Depth-pass visibility per keypoint (``None`` when nothing was rendered).
+    projected : tuple of numpy.ndarray, optional
+        ``camera.project(keypoints_world)`` if the caller has it already.
 
     Returns
     -------
     dict
     """
-    uv, xyz = camera.project(keypoints_world)
+    uv, xyz = camera.project(keypoints_world) if projected is None else projected
     inside = ((uv[:, 0] >= 0) & (uv[:, 0] <= camera.width) & (uv[:, 1] >= 0)
               & (uv[:, 1] <= camera.height) & (xyz[:, 2] > 0))
     return {
@@ -108,7 +110,8 @@ def sample_annotation(sample, info, files, render_info=None):
     doc["pins_deg"] = {k: round(v, 6) for k, v in sample.pins.items()}
     doc["torques"] = dict(zip(_names(), _r(sample.torques, 6)))
     doc["energy"] = round(sample.energy, 6)
-    doc.update(keypoint_block(sample.keypoints_world, sample.camera, ri.get("visible")))
+    doc.update(keypoint_block(sample.keypoints_world, sample.camera, ri.get("visible"),
+                              sample.projected))
     doc["camera"] = sample.camera.to_dict()
     doc["light"] = {k: round(v, 6) for k, v in sample.light.items()}
     doc["skin_rgb"] = _r(sample.skin_rgb, 6)

@@ -29,6 +29,8 @@ from .sampler import Sampler
 log = logging.getLogger(__name__)
 
 MAX_COUNT = 10**12
+#: Read the process's RSS every this many samples (progress bar, recycling check).
+RSS_EVERY = 10
 MAX_SEED = 2**63 - 1
 _ANNOTATION_BYTES = 12_000
 
@@ -179,7 +181,8 @@ def generate(out_dir, *, count, seed, config, model=None, shard=(0, 1), resume=F
             if timings is not None:
                 timings.append((time.perf_counter() - t0, rinfo.get("engine_s", 0.0),
                                 rinfo.get("encode_s", 0.0)))
-            rss = rss_mb()
+            if written % RSS_EVERY == 1 or written % 100 == 0:
+                rss = rss_mb()  # (/proc read) often enough for the bar and the recycling
             bar.update(1, extra=f"RSS {rss:.0f} MB")
             if written % 100 == 0:
                 log.info("%d samples written; RSS %.1f MB (%+.1f MB)", written, rss, rss - rss0)

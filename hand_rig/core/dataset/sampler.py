@@ -34,6 +34,7 @@ import numpy as np
 
 from ..fk import keypoints
 from ..skeleton import DOF_NAMES, Skeleton
+from ..solver import solve_checked
 from .camera import Camera, framing_distance, look_at, sphere_direction
 from .sequence import hand_bounds
 
@@ -74,6 +75,9 @@ class Sample:
     keypoints_world : numpy.ndarray
         Shape ``(21, 3)``, metres, world frame (hand object at the origin).
     camera : Camera
+    projected : tuple of numpy.ndarray
+        ``camera.project(keypoints_world)``: pixels ``(21, 2)`` and camera coordinates
+        ``(21, 3)``, computed once for the renderer and the annotation.
     light : dict
         ``azimuth_deg``, ``elevation_deg`` (sun direction towards the light, in the
         same sphere convention as the camera), ``strength``, ``ambient``.
@@ -92,6 +96,7 @@ class Sample:
     pose: np.ndarray
     keypoints_world: np.ndarray
     camera: Camera
+    projected: tuple
     light: dict
     skin_rgb: list
     background_rgb: list
@@ -150,8 +155,10 @@ class Sampler:
                                     * u[j]) for j, k in enumerate(chosen)}
         for k in chosen:
             torques[k] = 0.0
-        res = model.solve(torques=torques, pins=pins or None, use_limits=p["use_limits"],
-                          strength=p["strength"])
+        # The inputs are valid by construction: the solver's lean entry (the same result
+        # as model.solve, bit for bit) skips re-checking them.
+        res = solve_checked(model, torques.tolist(), pins, bool(p["use_limits"]),
+                            float(p["strength"]))
         pose = np.concatenate([np.zeros(6), res.angles])
         kp = scale * keypoints(self._skeletons[side], pose)
         centre, radius = hand_bounds(kp, pad_m=0.015 * scale)
@@ -179,5 +186,6 @@ class Sampler:
         tone = np.asarray(tones[int(rng.integers(len(tones)))])
         skin = np.clip(tone + cfg["skin"]["jitter"] * rng.standard_normal(3), 0.0, 1.0)
         bg = rng.uniform(cfg["background"]["min"], cfg["background"]["max"])
-        return Sample(int(index), int(seed), side, scale, torques, pins, pose, kp, camera, light,
-                      skin.tolist(), bg.tolist(), list(res.warnings), float(res.energy))
+        return Sample(int(index), int(seed), side, scale, torques, pins, pose, kp, camera,
+                      camera.project(kp), light, skin.tolist(), bg.tolist(), list(res.warnings),
+                      float(res.energy))
