@@ -4,6 +4,10 @@ Each module exposes ``run(quick=False) -> list[dict]`` with keys ``name``, ``val
 ``unit``, ``target``, ``baseline`` (the side-by-side figure measured in the same
 run), ``ok`` and ``note``. Results are printed as markdown and written to
 ``out/bench.json``. Usage: ``python bench/run.py [--quick] [--only NAME ...]``.
+
+Each module runs in a fresh process of the same interpreter, so one topic's leftovers
+(a render scene, Blender's worker threads, a warm or fragmented heap) never colour the
+next topic's figures.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import importlib.util
 import json
 import os
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -61,19 +66,31 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="smaller sizes (smoke run)")
     ap.add_argument("--only", nargs="*", help="run only these modules (e.g. solver rig)")
     ap.add_argument("--out", default="out/bench.json")
+    ap.add_argument("--child", metavar="MODULE", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.child:  # one module in this process: its rows as JSON on the last line
+        print(json.dumps(_run_module(HERE / args.child, args.quick), default=str))
+        return 0
     rows = []
     print(f"Machine: {machine()}\n")
     for path in sorted(HERE.glob("bench_*.py")):
         topic = path.stem[len("bench_"):]
         if args.only and topic not in args.only:
             continue
-        spec = importlib.util.spec_from_file_location(path.stem, path)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
         t0 = time.perf_counter()
         print(f"running {path.name} ...", file=sys.stderr, flush=True)
-        for row in mod.run(quick=args.quick):
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--child", path.name]
+        if args.quick:
+            cmd.append("--quick")
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
+        # The rows are the last JSON line (Blender may print other lines, even at exit).
+        lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("[{")]
+        if proc.returncode != 0 or not lines:
+            rows.append({"topic": topic, "name": f"{path.name} failed", "value": float("nan"),
+                         "unit": "", "target": None, "baseline": None, "ok": False,
+                         "note": f"exit status {proc.returncode}"})
+            continue
+        for row in json.loads(lines[-1]):
             row.setdefault("topic", topic)
             rows.append(row)
         print(f"  {path.name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
@@ -89,6 +106,13 @@ def main(argv=None):
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2, default=str))
     return 0 if all(r.get("ok") for r in rows) else 1
+
+
+def _run_module(path, quick):
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.run(quick=quick)
 
 
 if __name__ == "__main__":
