@@ -24,14 +24,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _png(bpy, path):
     """Pixels of a PNG as (H, W, C) float, row 0 at the top (read by Blender itself)."""
-    img = bpy.data.images.load(str(path), check_existing=False)
-    try:
-        w, h = img.size
-        px = np.empty(w * h * img.channels, dtype=np.float32)
-        img.pixels.foreach_get(px)
-        return px.reshape(h, w, img.channels)[::-1]
-    finally:
-        bpy.data.images.remove(img)
+    from hand_rig.render.png import read_png
+
+    return read_png(path)
 
 
 def _world_to_px(bpy, scene, cam_ob, points):
