@@ -50,7 +50,7 @@ def _blender_time(repeat):
         scans = import_scans(ctx, str(SAMPLE / "palmar.npz"))
         arm = api.add_hand(skeleton=Skeleton.from_json(SAMPLE / "skeleton.json"))
         modes = {"rigid": {}, "surface": {"surface_blend": 1.0},
-                 "smooth": {"smooth_blend": 1.0}}
+                 "smooth": {"smooth_blend": 1.0}, "optimise": {"optimise_blend": True}}
         extras = {m: [] for m in modes}  # mode -> extra seconds per build
         totals = {m: [] for m in modes}
 
@@ -65,7 +65,7 @@ def _blender_time(repeat):
             bpy.data.objects.remove(ob)
             bpy.data.meshes.remove(me)
 
-        for _ in range(repeat):  # interleaved: rigid, surface, smooth, rigid, ...
+        for _ in range(repeat):  # interleaved: rigid, surface, smooth, optimise, rigid, ...
             for blend in extras:
                 build(blend)
     finally:
@@ -110,6 +110,11 @@ def run(quick=False):
         out.append({"name": "skin Blender object, smooth blend 1.0 (weights + groups)",
                     "value": smooth, "unit": "s", "target": "<= 1 s",
                     "baseline": f"rigid, same run: {extra:.3f} s", "ok": smooth <= 1.0,
+                    "note": note})
+        opt, note = rows["optimise"]
+        out.append({"name": "skin Blender object, optimise blend (weights + groups)",
+                    "value": opt, "unit": "s", "target": "<= 1 s",
+                    "baseline": f"rigid, same run: {extra:.3f} s", "ok": opt <= 1.0,
                     "note": note})
     return out
 

@@ -171,7 +171,8 @@ def placement_from_armature(ob):
 
 def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpendicular=False,
                       use_subsurf=False, subsurf_levels=1, use_preserve_volume=False,
-                      joint_blend=0.0, surface_blend=0.0, smooth_blend=0.0, report=None):
+                      joint_blend=0.0, surface_blend=0.0, smooth_blend=0.0,
+                      optimise_blend=False, report=None):
     """Build the skin mesh of an armature from an imported scan cloud object.
 
     Parameters
@@ -204,6 +205,11 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
         The surface blend (1 link width) diffused over this many median link widths
         (see :func:`hand_rig.core.skin.weights.smooth_weights`; the lowest edge stretch);
         0 = rigid. Not together with the other blends.
+    optimise_blend : bool
+        Surface weights optimised against edge stretch in training poses, kept near the
+        surface blend (see :func:`hand_rig.core.skin.weights.optimised_weights`: within
+        2x in the fist and spread, bones kept inside the skin). Not together with the
+        other blends.
     report : callable, optional
         ``report(str)``.
 
@@ -213,7 +219,12 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
         The skin mesh, parented to the armature.
     """
     from ..core.skin.pipeline import build_skin
-    from ..core.skin.weights import joint_weights, smooth_weights, surface_weights
+    from ..core.skin.weights import (
+        joint_weights,
+        optimised_weights,
+        smooth_weights,
+        surface_weights,
+    )
 
     if not props.is_hand(armature):
         raise HandRigError("select a hand_rig armature to build the skin on",
@@ -231,6 +242,12 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
     if not (np.isfinite(smooth_blend) and 0.0 <= smooth_blend <= 3.0):
         raise HandRigError(f"must be between 0 and 3; got {smooth_blend!r}",
                            where="smooth_blend")
+    if not isinstance(optimise_blend, (bool, np.bool_)):
+        raise HandRigError(f"must be True or False; got {optimise_blend!r}",
+                           where="optimise_blend")
+    if optimise_blend and (joint_blend or surface_blend or smooth_blend):
+        raise HandRigError("choose optimise blend alone, not with joint, surface or smooth "
+                           "blend", where="optimise_blend")
     cfg = json.loads(info)
     skel = placement_from_armature(armature)
     res = build_skin(cfg["palmar"], cfg["dorsal"], skel, units=cfg["units"],
@@ -239,13 +256,15 @@ def build_skin_object(context, armature, scans, *, sections=50, ring=10, perpend
                      platform_threshold_m=cfg.get("platform_threshold_m"),
                      marker_tolerance_m=cfg.get("marker_tolerance_m", 2e-3), report=report)
     mesh = res.mesh
-    if smooth_blend:
+    if optimise_blend:
+        links, weights = optimised_weights(mesh, skel)
+    elif smooth_blend:
         links, weights = smooth_weights(mesh, skel, smooth_blend)
     elif surface_blend:
         links, weights = surface_weights(mesh, skel, surface_blend)
     else:
         links, weights = joint_weights(mesh, skel, joint_blend)
-    rigid = not (joint_blend or surface_blend or smooth_blend)
+    rigid = not (joint_blend or surface_blend or smooth_blend or optimise_blend)
     me = new_mesh(f"{armature.name}.skin", mesh.vertices, mesh.faces)
     ob = None
     try:
@@ -371,6 +390,11 @@ class HANDRIG_OT_build_skin(bpy.types.Operator):
         description="Surface blend diffused over the skin over this many link widths, "
                     "own bone kept largest: the least stretch (0: rigid, as the paper; "
                     "1.0 recommended; not together with the other blends)")
+    use_optimise_blend: BoolProperty(
+        name="Optimise Blend", default=False,
+        description="Surface blend optimised so that no edge stretches beyond 1.8x in "
+                    "training poses, kept close to the surface blend so the skin stays on "
+                    "the bones (not together with the other blends)")
 
     @classmethod
     def poll(cls, context):
@@ -397,6 +421,7 @@ class HANDRIG_OT_build_skin(bpy.types.Operator):
                               joint_blend=self.joint_blend,
                               surface_blend=self.surface_blend,
                               smooth_blend=self.smooth_blend,
+                              optimise_blend=self.use_optimise_blend,
                               report=lambda m: self.report({"INFO"}, m))
         except HandRigError as exc:
             self.report({"ERROR"}, str(exc))

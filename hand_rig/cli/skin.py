@@ -57,6 +57,11 @@ def add_arguments(parser):
                              "many median link widths, own link kept largest: the lowest "
                              "edge stretch (default 0: rigid, as the paper; 1.0 "
                              "recommended); not together with the other blends")
+    parser.add_argument("--optimise-blend", action="store_true",
+                        help="surface weights optimised so that no edge stretches beyond "
+                             "1.8x in training poses of the posture model, kept near the "
+                             "surface blend (the skin stays on the bones); not together "
+                             "with the other blends")
     parser.add_argument("--figures", metavar="DIR", default=None,
                         help="also render the docs pictures (scans, cloud, wireframe, "
                              "shaded, deformed) into DIR")
@@ -130,6 +135,9 @@ def run(args):
     if args.smooth_blend and (args.joint_blend or args.surface_blend):
         raise HandRigError("give --smooth-blend alone, not with --joint-blend or "
                            "--surface-blend", where="--smooth-blend")
+    if args.optimise_blend and (args.joint_blend or args.surface_blend or args.smooth_blend):
+        raise HandRigError("give --optimise-blend alone, not with --joint-blend, "
+                           "--surface-blend or --smooth-blend", where="--optimise-blend")
     if not (np.isfinite(args.smooth_blend) and 0.0 <= args.smooth_blend <= 3.0):
         # Checked before the pipeline runs (the core checks it again, named smooth_blend).
         raise HandRigError(f"must be between 0 and 3; got {args.smooth_blend!r}",
@@ -140,9 +148,16 @@ def run(args):
                      mode="perpendicular" if args.perpendicular else "paper",
                      platform_threshold_m=thr, marker_tolerance_m=args.marker_tolerance_mm
                      * 1e-3, report=lambda msg: print(msg, file=sys.stderr))
-    from ..core.skin.weights import joint_weights, smooth_weights, surface_weights
+    from ..core.skin.weights import (
+        joint_weights,
+        optimised_weights,
+        smooth_weights,
+        surface_weights,
+    )
 
-    if args.smooth_blend:
+    if args.optimise_blend:
+        weights = optimised_weights(res.mesh, res.skeleton)
+    elif args.smooth_blend:
         weights = smooth_weights(res.mesh, res.skeleton, args.smooth_blend)
     elif args.surface_blend:
         weights = surface_weights(res.mesh, res.skeleton, args.surface_blend)
@@ -156,7 +171,8 @@ def run(args):
         summary["quality"] = assess(res.mesh, res.skeleton, load_truth(args.truth),
                                     joint_blend=args.joint_blend,
                                     surface_blend=args.surface_blend,
-                                    smooth_blend=args.smooth_blend)
+                                    smooth_blend=args.smooth_blend,
+                                    optimise_blend=args.optimise_blend)
     write_mesh(args.out, res.mesh, weights)
     if args.figures:
         from ..core.skin.io import load_scan

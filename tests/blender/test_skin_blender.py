@@ -295,3 +295,50 @@ def test_preserve_volume_deforms_as_the_core_dual_quaternions(bpy_module, scene,
     # Not the linear blend: the two differ by millimetres in the fist.
     lbs = deform(mesh, sk, fist, weights)
     assert np.max(np.linalg.norm(co - lbs, axis=1)) > 2e-3
+
+
+def test_optimise_blend_weights_and_deformation(bpy_module, scene, placement):
+    """Optimised weights: Blender's groups are the core's, and its skin the core's blend."""
+    from hand_rig.blender.skin_ops import build_skin_object, import_scans, placement_from_armature
+    from hand_rig.core.skin.weights import optimised_weights
+
+    bpy = bpy_module
+    scans = import_scans(bpy.context, str(SAMPLE / "palmar.npz"))
+    arm = _hand(placement)
+    arm.data["hand_rig_live"] = False
+    for kw in ({"joint_blend": 1.0}, {"surface_blend": 1.0}, {"smooth_blend": 1.0}):
+        with pytest.raises(HandRigError, match="optimise_blend: choose optimise blend alone"):
+            build_skin_object(bpy.context, arm, scans, optimise_blend=True, **kw)
+    with pytest.raises(HandRigError, match="optimise_blend: must be True or False; got 'yes'"):
+        build_skin_object(bpy.context, arm, scans, optimise_blend="yes")
+    assert not [o for o in bpy.data.objects if o.name.endswith(".skin")]
+    op = bpy.ops.hand_rig.build_skin.get_rna_type().properties
+    assert "use_optimise_blend" in op.keys() and not op["use_optimise_blend"].default
+    skin = build_skin_object(bpy.context, arm, scans, optimise_blend=True)
+    assert not skin.modifiers["Armature"].use_deform_preserve_volume
+    sk = placement_from_armature(arm)
+    mesh = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", sk).mesh
+    links, w = optimised_weights(mesh, sk)
+    names = list(placement.bone_names)
+    worst = 0.0
+    for v in skin.data.vertices:
+        got = {skin.vertex_groups[g.group].name: g.weight for g in v.groups}
+        want = {names[li]: wv for li, wv in zip(links[v.index], w[v.index]) if wv > 0}
+        assert set(got) == set(want)
+        worst = max(worst, max(abs(got[n] - want[n]) for n in want))
+    assert worst < 1e-6
+    assert max(len(v.groups) for v in skin.data.vertices) > 2
+    fist = named_poses()["fist"]
+    eul = np.radians(link_euler_deg(placement, fist))
+    for li, name in enumerate(placement.bone_names):
+        pb = arm.pose.bones[name]
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = eul[li]
+    bpy.context.view_layer.update()
+    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = ev.to_mesh()
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    ev.to_mesh_clear()
+    core = deform(mesh, sk, fist, (links, w))
+    assert np.max(np.linalg.norm(co.reshape(-1, 3) - core, axis=1)) < 1e-4

@@ -498,3 +498,153 @@ def test_preserve_volume_with_the_blended_weights(sample_result):
     assert q["motion_smooth"]["fist"]["max_stretch"] == pytest.approx(
         dqs["fist"]["max_stretch"])
     assert q["motion"]["fist"]["max_stretch"] > 5.0  # rigid: the same either way
+
+
+@pytest.fixture(scope="module")
+def sample_optimised(sample_result):
+    from hand_rig.core.skin.weights import optimised_weights
+
+    res, _, _ = sample_result
+    return optimised_weights(res.mesh, res.skeleton)
+
+
+def test_training_poses_are_posture_model_poses_not_the_test_poses():
+    from hand_rig.core.model import PostureModel
+    from hand_rig.core.skin.weights import training_poses
+
+    a = training_poses()
+    assert a.shape == (32, 25) and np.array_equal(a, training_poses())
+    assert not np.array_equal(a, training_poses(seed=2))
+    m = PostureModel.default()
+    assert np.all(a >= m.min_deg - 1e-6) and np.all(a <= m.max_deg + 1e-6)
+    for q in named_poses().values():
+        assert np.min(np.abs(a - q).max(axis=1)) > 10.0  # no pose is the fist or spread
+    assert training_poses(3).shape == (3, 25)
+
+
+def test_optimised_weights_keep_every_edge_within_2x_and_the_bones_inside(
+        sample_result, sample_optimised):
+    """Optimised weights: the sample meets 2x in the fist and spread (test poses, not
+    trained on) and keeps every bone point inside the skin, as the surface blend."""
+    from hand_rig.core.skin.quality import bone_points_outside, stretch
+    from hand_rig.core.skin.weights import smooth_weights, surface_weights
+
+    res, _, _ = sample_result
+    mesh, sk = res.mesh, res.skeleton
+    links, w = sample_optimised
+    _check_weight_rows(mesh, links, w)
+    # Only links the surface weights of band 1.5 let act on a vertex.
+    s_links, s_w = surface_weights(mesh, sk, 1.5)
+    for row, wrow, srow, swrow in zip(links, w, s_links, s_w):
+        assert set(row[wrow > 0]) <= set(srow[swrow > 0])
+    opt = stretch(mesh, sk, weights=(links, w))
+    surf = stretch(mesh, sk, weights=surface_weights(mesh, sk))
+    for pose in ("fist", "spread"):
+        assert opt[pose]["max_stretch"] <= 2.0, pose
+        assert opt[pose]["edges_over_2"] == 0
+        assert opt[pose]["max_stretch"] < surf[pose]["max_stretch"]
+        assert opt[pose]["boundary_loops"] == 1
+    inside = bone_points_outside(mesh, sk, weights=(links, w))
+    assert all(v["outside"] == 0 and v["points"] == 38 for v in inside.values())
+    assert all(v["outside"] == 0 for v in bone_points_outside(mesh, sk).values())  # rigid
+    # The check can fail: the diffused weights leave bones outside in the fist.
+    soft = bone_points_outside(mesh, sk, weights=smooth_weights(mesh, sk, 1.25, band=1.5))
+    assert soft["fist"]["outside"] > 0 and soft["fist"]["max_outside_mm"] > 1.0
+
+
+def test_optimised_weights_stay_near_the_surface_blend(sample_result, sample_optimised):
+    from hand_rig.core.skin.quality import stretch
+    from hand_rig.core.skin.weights import optimised_weights, surface_weights, training_poses
+
+    res, _, _ = sample_result
+    mesh, sk = res.mesh, res.skeleton
+    links, w = sample_optimised
+    n = len(mesh.vertices)
+
+    def dense(lw):
+        out = np.zeros((n, len(LINK_NAMES)))
+        np.add.at(out, (np.repeat(np.arange(n), lw[0].shape[1]), lw[0].ravel()),
+                  lw[1].ravel())
+        return out
+
+    ref = dense(surface_weights(mesh, sk, 1.0))
+    diff = np.abs(dense((links, w)) - ref).sum(axis=1)
+    assert np.mean(diff < 1e-3) > 0.5  # most vertices keep the surface weights
+    assert np.median(w[:, 0]) > 0.6  # the own link keeps most of the weight
+    # Training poses: within the target (1.8) up to the hinge's slack.
+    poses = {f"t{i}": q for i, q in enumerate(training_poses())}
+    train = stretch(mesh, sk, poses, (links, w))
+    assert max(v["max_stretch"] for v in train.values()) < 1.95
+    # A much larger closeness gives (nearly) the surface weights back.
+    c_links, c_w = optimised_weights(mesh, sk, closeness=100.0)
+    assert np.abs(dense((c_links, c_w)) - ref).max() < 0.1
+    # A few training poses of one's own are accepted.
+    few = optimised_weights(mesh, sk, poses=training_poses(4, seed=5), maxiter=20)
+    _check_weight_rows(mesh, *few)
+
+
+def test_optimised_weights_on_the_other_hand(other_hand):
+    from hand_rig.core.skin.quality import bone_points_outside, stretch
+    from hand_rig.core.skin.weights import optimised_weights
+
+    pal, dor = _scans(other_hand)
+    sk = Skeleton.from_placement(other_hand["skeleton"])
+    mesh = build_skin(pal, dor, sk).mesh
+    links, w = optimised_weights(mesh, sk)
+    _check_weight_rows(mesh, links, w)
+    opt = stretch(mesh, sk, weights=(links, w))
+    for pose in ("fist", "spread"):
+        assert opt[pose]["max_stretch"] <= 2.0, pose
+        assert opt[pose]["edges_over_2"] == 0
+    inside = bone_points_outside(mesh, sk, weights=(links, w))
+    assert all(v["outside"] == 0 for v in inside.values())
+
+
+def test_assess_reports_optimised_motion(sample_result):
+    res, truth, _ = sample_result
+    poses = {"fist": named_poses()["fist"]}
+    q = assess(res.mesh, res.skeleton, truth, poses=poses, optimise_blend=True)
+    m = q["motion_optimised"]
+    assert m["optimise_blend"] is True and m["preserve_volume"] is False
+    assert m["fist"]["max_stretch"] <= 2.0
+    assert m["bones_outside"]["fist"]["outside"] == 0
+    assert "motion_optimised" not in assess(res.mesh, res.skeleton, truth, poses=poses)
+
+
+def test_cli_optimise_blend(tmp_path, capsys):
+    args = ["skin", "--palmar", str(SAMPLE / "palmar.npz"), "--dorsal",
+            str(SAMPLE / "dorsal.npz"), "--skeleton", str(SAMPLE / "skeleton.json")]
+    out = tmp_path / "skin.npz"
+    assert main(args + ["--out", str(out), "--optimise-blend"]) == 0
+    capsys.readouterr()
+    with np.load(out, allow_pickle=False) as d:
+        w, links = d["weights"], d["weight_links"]
+        assert np.allclose(w.sum(axis=1), 1.0, atol=1e-5) and np.all(w >= 0)
+        assert np.all(links[:, 0] == d["labels"]) and np.all(w[:, 0] > w[:, 1])
+    for extra in (["--joint-blend", "1"], ["--surface-blend", "1"], ["--smooth-blend", "1"]):
+        bad = tmp_path / "bad.npz"
+        assert main(args + ["--out", str(bad), "--optimise-blend"] + extra) == 2
+        assert re.search("--optimise-blend: give --optimise-blend alone",
+                         capsys.readouterr().err)
+        assert not bad.exists()
+
+
+def test_optimised_weights_errors(sample_result):
+    from hand_rig.core.errors import HandRigError
+    from hand_rig.core.skin.weights import optimised_weights, training_poses
+
+    res, _, _ = sample_result
+    mesh, sk = res.mesh, res.skeleton
+    for kw, msg in (({"target": 1.0}, r"target: must be between 1\.2 and 3; got 1\.0"),
+                    ({"target": float("nan")}, "target: must be between 1.2 and 3; got nan"),
+                    ({"closeness": 0.0}, r"closeness: must be > 0 and at most 100; got 0\.0"),
+                    ({"band": 0.5}, r"band: must be between 1 and 3; got 0\.5"),
+                    ({"maxiter": 0}, "maxiter: must be an integer >= 1; got 0"),
+                    ({"maxiter": 2.5}, r"maxiter: must be an integer >= 1; got 2\.5"),
+                    ({"poses": np.zeros((3, 24))}, r"poses: must be \(P, 25\) joint angles; "
+                                                   r"got shape \(3, 24\)"),
+                    ({"poses": np.full((2, 25), np.nan)}, "poses: must be finite")):
+        with pytest.raises(HandRigError, match=msg):
+            optimised_weights(mesh, sk, **kw)
+    with pytest.raises(HandRigError, match="n: must be an integer >= 1; got 0"):
+        training_poses(0)

@@ -17,9 +17,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..fk import link_frames
-from ..skeleton import DOF_NAMES, LINK_NAMES
+from ..skeleton import DOF_NAMES, LINK_NAMES, LINKS, POINT_NAMES
 from .section import mesh_topology
-from .weights import joint_weights, mesh_edges, smooth_weights, surface_weights
+from .weights import (
+    joint_weights,
+    mesh_edges,
+    optimised_weights,
+    smooth_weights,
+    surface_weights,
+)
 
 
 def sample_mesh(vertices, faces, n=60000, seed=0):
@@ -374,8 +380,85 @@ def stretch(mesh, skeleton, poses=None, weights=None, preserve_volume=False):
     return out
 
 
+def winding_number(points, vertices, faces):
+    """Generalized winding number of points with respect to a triangle mesh.
+
+    Van Oosterom-Strackee solid angles summed over the triangles, divided by ``4 pi``:
+    about 1 inside a closed surface, 0 outside; the open wrist of the skin leaves it
+    close to these values away from the opening.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        ``(N, 3)``.
+    vertices, faces : numpy.ndarray
+        The mesh.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N,)`` absolute winding numbers.
+    """
+    p = np.asarray(points, float)
+    out = np.empty(len(p))
+    for s in range(0, len(p), 16):
+        a, b, c = (vertices[faces[:, i]][None] - p[s:s + 16, None] for i in range(3))
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc
+               + np.einsum("pfi,pfi->pf", b, c) * la + np.einsum("pfi,pfi->pf", c, a) * lb)
+        out[s:s + 16] = np.abs(np.arctan2(det, den).sum(axis=1) / (2 * np.pi))
+    return out
+
+
+def bone_points_outside(mesh, skeleton, poses=None, weights=None, preserve_volume=False):
+    """Points of the bones that the skinned mesh leaves outside, per pose.
+
+    The middle and the 80 % point of every moving link (each carried by its own link)
+    are tested against the skinned mesh (:func:`winding_number` < 0.5): with rigid
+    weights none is outside; weights that move the skin away from the bones (long
+    diffusion) leave some outside in strong bends.
+
+    Parameters
+    ----------
+    mesh : SkinMesh
+    skeleton : Skeleton
+    poses : dict, optional
+        Name -> ``(25,)`` degrees; default :func:`named_poses`.
+    weights : tuple, optional
+        As for :func:`deform`; default rigid.
+    preserve_volume : bool
+        Dual-quaternion skinning (:func:`deform`).
+
+    Returns
+    -------
+    dict
+        Per pose: ``points`` (tested), ``outside`` (how many) and ``max_outside_mm``
+        (the largest distance of an outside point from the skin, 0 if none).
+    """
+    poses = named_poses() if poses is None else poses
+    idx = {n: i for i, n in enumerate(POINT_NAMES)}
+    moving = [i for i, link in enumerate(LINKS) if link.parent >= 0]
+    heads = np.array([skeleton.points[idx[LINKS[i].head]] for i in moving])
+    tails = np.array([skeleton.points[idx[LINKS[i].tail]] for i in moving])
+    pts = np.vstack([0.5 * (heads + tails), 0.2 * heads + 0.8 * tails])
+    own = np.array(moving * 2)
+    out = {}
+    for name, q in poses.items():
+        q = np.asarray(q, float)
+        skin = link_frames(skeleton, q) @ np.linalg.inv(skeleton.rest)
+        m = skin[own]
+        p = np.einsum("vij,vj->vi", m[:, :3, :3], pts) + m[:, :3, 3]
+        v = deform(mesh, skeleton, q, weights, preserve_volume)
+        bad = winding_number(p, v, mesh.faces) < 0.5
+        depth = surface_to_mesh(p[bad], v, mesh.faces) if bad.any() else np.zeros(0)
+        out[name] = {"points": len(p), "outside": int(bad.sum()),
+                     "max_outside_mm": float(depth.max() * 1e3) if len(depth) else 0.0}
+    return out
+
+
 def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0,
-           smooth_blend=0.0, preserve_volume=False):
+           smooth_blend=0.0, preserve_volume=False, optimise_blend=False):
     """All quality figures of a mesh (JSON-ready).
 
     Parameters
@@ -401,6 +484,9 @@ def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0
         Skin the blended figures with dual quaternions (:func:`deform`, as Blender's
         Preserve Volume) instead of the linear blend; each blended block says which
         (``preserve_volume``). The rigid figures (``motion``) are the same either way.
+    optimise_blend : bool
+        Also the motion figures with :func:`.weights.optimised_weights`
+        (``motion_optimised``, with ``bones_outside``: :func:`bone_points_outside`).
 
     Returns
     -------
@@ -429,4 +515,10 @@ def assess(mesh, skeleton, truth, poses=None, joint_blend=0.0, surface_blend=0.0
         out["motion_smooth"] = stretch(mesh, skeleton, poses,
                                        smooth_weights(mesh, skeleton, smooth_blend), pv)
         out["motion_smooth"].update(smooth_blend=smooth_blend, preserve_volume=pv)
+    if optimise_blend:
+        w = optimised_weights(mesh, skeleton)
+        out["motion_optimised"] = stretch(mesh, skeleton, poses, w, pv)
+        out["motion_optimised"].update(
+            optimise_blend=True, preserve_volume=pv,
+            bones_outside=bone_points_outside(mesh, skeleton, poses, w, pv))
     return out

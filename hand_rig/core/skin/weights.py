@@ -33,7 +33,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.sparse.linalg import splu
 
 from ..errors import HandRigError
-from ..skeleton import LINKS, POINT_NAMES
+from ..skeleton import DOF_NAMES, LINKS, POINT_NAMES
 
 
 def joint_weights(mesh, skeleton, blend=0.0):
@@ -284,3 +284,202 @@ def smooth_weights(mesh, skeleton, smooth=1.0, band=1.0, min_weight=1e-3):
     weights = np.take_along_axis(raw, order, axis=1)
     links = np.where(weights > 0, order, lab[:, None])
     return links.astype(np.int64), weights
+
+
+def training_poses(n=32, seed=1):
+    """Poses of the default posture model for :func:`optimised_weights` (not the tests').
+
+    Even-numbered poses as the dataset sampler draws them, over a wider range: a grip
+    ``g ~ U(-0.3, 3)``, direct torque ``k_i (70 g + N(0, 15))`` degrees on every flexion
+    DOF and ``k_i N(0, 16)`` on every abduction DOF; odd-numbered poses with every DOF's
+    deflection uniform over its range (``min_deg`` to ``max_deg``). Both are solved by
+    :meth:`PostureModel.solve` (the natural-posture rules and the limits), so no pose is
+    a hand-picked one; the dataset sampler's own range (``g <= 1``, abduction 8 degrees)
+    never bends a PIP beyond 50 degrees or abducts the thumb beyond 24.
+
+    Parameters
+    ----------
+    n : int
+        Number of poses, at least 1.
+    seed : int
+        Random seed.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n, 25)`` joint angles, degrees (SPEC DOF order).
+    """
+    from ..model import PostureModel
+
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise HandRigError(f"must be an integer >= 1; got {n!r}", where="n")
+    model = PostureModel.default()
+    rng = np.random.default_rng(seed)
+    flex = np.array([d.endswith(".flex") for d in DOF_NAMES])
+    out = np.empty((int(n), len(DOF_NAMES)))
+    for k in range(int(n)):
+        grip = rng.uniform(-0.3, 3.0)
+        noise = rng.standard_normal(len(DOF_NAMES))
+        deflect = np.where(flex, 70.0 * grip + 15.0 * noise, 16.0 * noise)
+        if k % 2:
+            deflect = model.min_deg + (model.max_deg - model.min_deg) * rng.random(
+                len(DOF_NAMES))
+        out[k] = model.solve(torques=model.stiffness * deflect).angles
+    return out
+
+
+def _skin_matrices(skeleton, poses):
+    from ..fk import link_frames
+
+    inv = np.linalg.inv(skeleton.rest)
+    return np.stack([link_frames(skeleton, np.asarray(q, float)) @ inv for q in poses])
+
+
+def optimised_weights(mesh, skeleton, target=1.8, closeness=0.1, band=1.5, poses=None,
+                      maxiter=300):
+    """Surface weights optimised so that no edge stretches beyond ``target`` in training poses.
+
+    The variables are each vertex's weights over the links that
+    :func:`surface_weights` (``band``) lets act on it, as ``u >= 0`` normalised to
+    ``w = u / sum(u)`` with the own link's ``u`` fixed at 1 and the others' in ``[0, 1)``
+    (so the own link stays the largest weight). The objective, over the training poses
+    (:func:`training_poses`; linear blend as Blender's Armature modifier), is
+
+    ``sum_poses sum_edges max(0, l / l0 - target)^2 / P + closeness * sum ||w - w0||^2``
+
+    with ``l`` / ``l0`` the posed / rest edge length and ``w0`` the surface weights of
+    band 1.0 (which keep the skin on the bones): only the edges that would stretch
+    beyond ``target`` pull the weights away from ``w0``. The posed edge vectors are linear
+    in ``w``, so the gradient is exact; it is minimised by L-BFGS-B over an active set
+    (the (pose, edge) pairs stretched beyond ``target - 0.3``, grown until no other pair
+    goes beyond ``target``), which keeps it to a few seconds for 8,000 vertices.
+
+    Parameters
+    ----------
+    mesh : SkinMesh
+        Vertices, faces and link labels.
+    skeleton : Skeleton
+        The placement the mesh was cut with.
+    target : float
+        Edge stretch above which the objective penalises, between 1.2 and 3.
+    closeness : float
+        Weight of the term keeping the weights near the surface blend, > 0 (up to 100).
+    band : float
+        Reach of the links allowed on a vertex (:func:`surface_weights`), 1 to 3.
+    poses : array_like, optional
+        ``(P, 25)`` training joint angles in degrees; default :func:`training_poses`.
+    maxiter : int
+        L-BFGS-B iterations per active-set round, at least 1.
+
+    Returns
+    -------
+    links : numpy.ndarray
+        ``(V, K)`` int link indices, column 0 the vertex's own label (strictly its largest
+        weight); unused slots repeat the label with weight 0.
+    weights : numpy.ndarray
+        ``(V, K)`` float, non-negative, non-increasing along each row, summing to 1.
+    """
+    from scipy.optimize import minimize
+
+    if not (np.isfinite(target) and 1.2 <= target <= 3.0):
+        raise HandRigError(f"must be between 1.2 and 3; got {target!r}", where="target")
+    if not (np.isfinite(closeness) and 0.0 < closeness <= 100.0):
+        raise HandRigError(f"must be > 0 and at most 100; got {closeness!r}",
+                           where="closeness")
+    if not (np.isfinite(band) and 1.0 <= band <= 3.0):
+        raise HandRigError(f"must be between 1 and 3; got {band!r}", where="band")
+    if isinstance(maxiter, bool) or not isinstance(maxiter, (int, np.integer)) or maxiter < 1:
+        raise HandRigError(f"must be an integer >= 1; got {maxiter!r}", where="maxiter")
+    if poses is None:
+        poses = training_poses()
+    poses = np.asarray(poses, float)
+    if poses.ndim != 2 or poses.shape[1] != len(DOF_NAMES) or not len(poses):
+        raise HandRigError(f"must be (P, {len(DOF_NAMES)}) joint angles; got shape "
+                           f"{poses.shape}", where="poses")
+    if not np.all(np.isfinite(poses)):
+        raise HandRigError("must be finite", where="poses")
+    v = np.asarray(mesh.vertices, float)
+    lab = np.asarray(mesh.labels, np.int64)
+    n, nl = len(v), len(LINKS)
+    idx = np.arange(n)
+
+    def dense(links, w):
+        raw = np.zeros((n, nl))
+        np.add.at(raw, (np.repeat(idx, links.shape[1]), links.ravel()), w.ravel())
+        return raw
+
+    allowed = dense(*surface_weights(mesh, skeleton, band)) > 0
+    allowed[idx, lab] = True
+    ref = dense(*surface_weights(mesh, skeleton, 1.0))
+    k = int(allowed.sum(axis=1).max())
+    # Slots: the own link first, then the other allowed links.
+    rank = allowed + 0.5 * (np.arange(nl)[None] == lab[:, None])
+    order = np.argsort(-rank, axis=1, kind="stable")[:, :k]
+    mask = np.take_along_axis(allowed, order, axis=1)
+    links = np.where(mask, order, lab[:, None])
+    w0 = np.take_along_axis(ref, links, axis=1) * mask
+    u = np.where(mask, w0 / w0[:, :1], 0.0)
+    free = mask.copy()
+    free[:, 0] = False
+    e = mesh_edges(mesh.faces)
+    rest = np.maximum(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1), 1e-12)
+    m = _skin_matrices(skeleton, poses)[:, links]  # (P, V, K, 4, 4)
+    y = np.einsum("pvkij,vj->pvki", m[..., :3, :3], v) + m[..., :3, 3]  # each link's move
+    del m
+    npose = len(poses)
+    active = np.zeros((npose, len(e)), bool)
+    slots = np.arange(k)
+    for rnd in range(6):
+        w = u / u.sum(axis=1, keepdims=True)
+        pos = np.einsum("vk,pvki->pvi", w, y)
+        st = np.linalg.norm(pos[:, e[:, 0]] - pos[:, e[:, 1]], axis=2) / rest
+        new = (st > target - 0.3) & ~active
+        if rnd and not np.any(new & (st > target)):
+            break
+        active |= new
+        pi, ei = np.where(active)
+        if not len(pi):
+            break
+        va, vb = e[ei, 0], e[ei, 1]
+        ya, yb, r_h = y[pi, va], y[pi, vb], rest[ei]
+        tv = np.unique(np.concatenate([va, vb]))
+        loc = np.full(n, -1)
+        loc[tv] = np.arange(len(tv))
+        la, lb = loc[va], loc[vb]
+        nt = len(tv)
+        ia, ib = (la[:, None] * k + slots).ravel(), (lb[:, None] * k + slots).ravel()
+        ut, w0t = u[tv], w0[tv]
+        fi = np.where(free[tv])
+
+        def objective(x, ut=ut, w0t=w0t, fi=fi, la=la, lb=lb, ya=ya, yb=yb, r_h=r_h,
+                      ia=ia, ib=ib, nt=nt):
+            uu = ut.copy()
+            uu[fi] = x
+            s = uu.sum(axis=1, keepdims=True)
+            ww = uu / s
+            d = np.einsum("hk,hki->hi", ww[la], ya) - np.einsum("hk,hki->hi", ww[lb], yb)
+            ln = np.linalg.norm(d, axis=1)
+            h = np.maximum(ln / r_h - target, 0.0)
+            gd = (2.0 * h / (np.maximum(ln, 1e-30) * r_h) / npose)[:, None] * d
+            gw = (np.bincount(ia, np.einsum("hi,hki->hk", gd, ya).ravel(), nt * k)
+                  - np.bincount(ib, np.einsum("hi,hki->hk", gd, yb).ravel(), nt * k))
+            dw = ww - w0t
+            gw = gw.reshape(nt, k) + 2.0 * closeness * dw
+            gu = (gw - np.sum(gw * ww, axis=1, keepdims=True)) / s
+            return np.sum(h ** 2) / npose + closeness * np.sum(dw ** 2), gu[fi]
+
+        res = minimize(objective, ut[fi], jac=True, method="L-BFGS-B",
+                       bounds=[(0.0, 1.0 - 1e-6)] * len(fi[0]),
+                       options={"maxiter": int(maxiter)})
+        ut[fi] = res.x
+        u[tv] = ut
+    w = u / u.sum(axis=1, keepdims=True)
+    w[w < 1e-4] = 0.0
+    w /= w.sum(axis=1, keepdims=True)
+    order = np.argsort(-w, axis=1, kind="stable")  # own link first: strictly the largest
+    w = np.take_along_axis(w, order, axis=1)
+    links = np.take_along_axis(links, order, axis=1)
+    keep = max(2, int((w > 0).sum(axis=1).max()))
+    w, links = w[:, :keep], links[:, :keep]
+    links = np.where(w > 0, links, lab[:, None])
+    return links.astype(np.int64), w
