@@ -71,6 +71,10 @@ log = logging.getLogger(__name__)
 PREFIX = "hand_rig_render"
 MASK_ATTRIBUTE = "hand_rig_link_id"
 DEPTH_CHANNEL = "ViewLayer.Depth.Z"
+#: Skin of the default scene: the sample scans with the optimised blend weights (no edge
+#: stretched beyond 2x in a fist and no bone out of the skin; docs/skin.md), not the
+#: paper's rigid ones, whose joints tear open in strong bends on camera.
+SKIN_OPTIONS = {"optimise_blend": True}
 #: Object types that draw nothing in a render (an empty draws only if it instances).
 _NO_GEOMETRY = frozenset({"ARMATURE", "CAMERA", "LIGHT", "LIGHT_PROBE", "SPEAKER", "LATTICE",
                           "EMPTY"})
@@ -603,10 +607,10 @@ class RenderScene:
         tmp = None
         try:
             if first == "R":
-                skin = skin_ops.build_skin_object(ctx, self.hands["R"], cloud)
+                skin = skin_ops.build_skin_object(ctx, self.hands["R"], cloud, **SKIN_OPTIONS)
             else:  # the scans are of a right hand: build it on a temporary right armature
                 tmp, _ = self._add_hand("R", None, True)
-                skin = skin_ops.build_skin_object(ctx, tmp, cloud)
+                skin = skin_ops.build_skin_object(ctx, tmp, cloud, **SKIN_OPTIONS)
                 mirror_skin(skin, self.hands["L"], self.skeletons["L"])
         finally:
             me = cloud.data
