@@ -18,6 +18,12 @@ echo "== Figs. 9, 12, 13, 15: skin from the two sample scans"
 $py -m hand_rig skin --palmar samples/scans/palmar.npz --dorsal samples/scans/dorsal.npz \
     --skeleton samples/scans/skeleton.json --out "$tmp/skin.npz" --figures docs/img >/dev/null
 
+echo "== Fig. 13 again, with the optimised blend weights"
+$py -m hand_rig skin --palmar samples/scans/palmar.npz --dorsal samples/scans/dorsal.npz \
+    --skeleton samples/scans/skeleton.json --out "$tmp/skin_opt.npz" --optimise-blend \
+    --figures "$tmp/opt" >/dev/null
+cp "$tmp/opt/skin_deformed.png" docs/img/skin_deformed_optimised.png
+
 echo "== Fig. 16: zero input, then only the thumb and the middle finger given"
 for s in zero_input fig16_frames closed_with_equilibrium closed_without_equilibrium; do
     $py -m hand_rig render "samples/sequences/$s.json" --out "$tmp/$s" 2>/dev/null | tail -n 1

@@ -33,7 +33,8 @@ def _axes3d(fig, pos, pts, elev, azim):
     return ax
 
 
-def render_figures(out_dir, palmar, dorsal, result, pose_deg, weights=None):
+def render_figures(out_dir, palmar, dorsal, result, pose_deg, weights=None,
+                   weights_label="rigid link surfaces, shared edge lines"):
     """Write the five pictures of docs/skin.md.
 
     Parameters
@@ -48,6 +49,8 @@ def render_figures(out_dir, palmar, dorsal, result, pose_deg, weights=None):
         ``(25,)`` joint angles of the deformed picture.
     weights : tuple, optional
         Skin weights for the deformed picture (default rigid).
+    weights_label : str
+        What the weights are, for the deformed picture's title.
 
     Returns
     -------
@@ -132,8 +135,7 @@ def render_figures(out_dir, palmar, dorsal, result, pose_deg, weights=None):
         ax = _axes3d(fig, pos, moved, elev, azim)
         ax.add_collection3d(Poly3DCollection(moved[f], facecolors=_light(
             moved, f, colors, (0.4, -0.6, 0.7)), edgecolors="none"))
-    fig.suptitle("deformation of the skin model (paper Fig. 13): rigid link surfaces, "
-                 "shared edge lines")
+    fig.suptitle(f"deformation of the skin model (paper Fig. 13): {weights_label}")
     save(fig, "skin_deformed.png")
     return written
 

@@ -157,12 +157,17 @@ def run(args):
 
     if args.optimise_blend:
         weights = optimised_weights(res.mesh, res.skeleton)
+        label = "optimised blend weights"
     elif args.smooth_blend:
         weights = smooth_weights(res.mesh, res.skeleton, args.smooth_blend)
+        label = f"smooth blend {args.smooth_blend:g}"
     elif args.surface_blend:
         weights = surface_weights(res.mesh, res.skeleton, args.surface_blend)
+        label = f"surface blend {args.surface_blend:g}"
     else:
         weights = joint_weights(res.mesh, res.skeleton, args.joint_blend)
+        label = (f"joint blend {args.joint_blend:g}" if args.joint_blend
+                 else "rigid link surfaces, shared edge lines")
     summary = dict(res.summary)
     if args.truth:
         from ..core.skin.quality import assess
@@ -182,7 +187,7 @@ def run(args):
         pose = 0.6 * named_poses()["fist"]
         summary["figures"] = render_figures(
             args.figures, load_scan(args.palmar, units=args.units),
-            load_scan(args.dorsal, units=args.units), res, pose, weights)
+            load_scan(args.dorsal, units=args.units), res, pose, weights, label)
     summary["out"] = str(args.out)
     print(json.dumps(summary, indent=2))
     return 0
