@@ -902,7 +902,11 @@ class RenderScene:
             me = ev.data
             n = len(me.vertices)
             co = np.empty(3 * n, dtype=np.float32)
-            me.vertices.foreach_get("co", co)
+            pos = me.attributes.get("position")
+            if pos is not None and pos.data_type == "FLOAT_VECTOR" and pos.domain == "POINT":
+                pos.data.foreach_get("vector", co)  # a plain copy: ~40x faster than "co"
+            else:
+                me.vertices.foreach_get("co", co)
             m = to_cam @ np.asarray(ev.matrix_world, dtype=np.float64)
             xyz = co.reshape(n, 3) @ m[:3, :3].T + m[:3, 3]
             z = xyz[:, 2]

@@ -147,7 +147,9 @@ def raster_depth(query_uv, uv, z, triangles, near=1e-6):
     t = np.asarray(triangles).reshape(-1, 3)
     if not len(q) or not len(t):
         return out
-    t = t[_min3(z[t]) > near]
+    front = _min3(z[t]) > near
+    if not front.all():
+        t = t[front]
     # Pairs (point, triangle) whose bounding boxes overlap: the points sorted by u, each
     # triangle's u range found by binary search, then the v range checked per pair.
     # Only the pairs' corners are gathered in full.
