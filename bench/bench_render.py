@@ -10,7 +10,9 @@ Blender render loop of the same posed scene, and memory over many samples.
 * throughput: the same samples (pose, camera, light, colours) rendered by hand_rig's
   dataset loop and by a bare loop (set the same pose/camera, ``render.render``,
   ``save_render`` PNG), WORKBENCH and CYCLES (16 samples, CPU) at 256 x 256, sample by
-  sample in turn; ratio = median bare time / median hand_rig time.
+  sample in turn inside one ``generate`` run (the bare sample of the same index just
+  before each of ours, its time taken out of ours); ratio = median bare time / median
+  hand_rig time.
 * memory: RSS growth between sample 20 and the last of a long run in one process
   (64 x 64 WORKBENCH, image + mask passes); 1,000 samples (300 with ``quick``).
 """
@@ -56,25 +58,50 @@ def _bare_sample(renderer, sample, path):
     return time.perf_counter() - t0
 
 
+class _Interleaved:
+    """Renderer proxy: before each hand_rig sample, a bare render of the same sample.
+
+    One ``generate`` call (as a real run makes it) with the bare loop's sample of the same
+    index rendered just before each of ours, so both see the same machine load; the bare
+    time is taken out of the iteration's time afterwards.
+    """
+
+    def __init__(self, renderer, sampler, seed, tmp):
+        self.renderer, self.sampler, self.seed, self.tmp = renderer, sampler, seed, tmp
+        self.passes, self.info = renderer.passes, renderer.info
+        self.skeletons = renderer.skeletons
+        self.bare = []  # the bare loop's time per sample
+        self.spent = []  # all the proxy added to the iteration (also drawing the sample)
+
+    def render(self, sample, paths):
+        t0 = time.perf_counter()
+        k = sample.index
+        self.bare.append(_bare_sample(self.renderer, self.sampler.draw(self.seed, k),
+                                      self.tmp / f"bare_{k}.png"))
+        self.spent.append(time.perf_counter() - t0)
+        return self.renderer.render(sample, paths)
+
+
 def _throughput(engine, samples, n, tmp):
     """Bare and hand_rig per-sample times, interleaved sample by sample (same samples).
 
-    Interleaving makes both loops see the same machine load (the development machine is
-    shared); the figures are medians.
+    Returns
+    -------
+    tuple
+        (median bare seconds, median hand_rig seconds, hand_rig timings
+        ``(seconds, engine, encoders)`` per sample, visibility source).
     """
     cfg = parse_config({"render": {"resolution": [256, 256], "engine": engine,
                                    "samples": samples, "passes": ["image"]}})
     r = _renderer(cfg)
     generate(tmp / f"warm_{engine}", count=2, seed=99, config=cfg, renderer=r)  # warm up
-    sampler = Sampler(cfg, load_model(cfg), r.skeletons)
-    bare, timings = [], []
-    out = tmp / f"hr_{engine}"
-    for k in range(n):
-        bare.append(_bare_sample(r, sampler.draw(5, k), tmp / f"bare_{engine}_{k}.png"))
-        generate(out, count=n, seed=5, config=cfg, renderer=r, timings=timings, limit=1,
-                 resume=True)
+    proxy = _Interleaved(r, Sampler(cfg, load_model(cfg), r.skeletons), 5, tmp)
+    raw = []
+    generate(tmp / f"hr_{engine}", count=n, seed=5, config=cfg, renderer=proxy, timings=raw)
+    timings = [(t - b, e, c) for (t, e, c), b in zip(raw, proxy.spent)]
     ours = [t for t, _, _ in timings]
-    return statistics.median(bare), statistics.median(ours), timings, r.scene.visibility_source
+    return (statistics.median(proxy.bare), statistics.median(ours), timings,
+            r.scene.visibility_source)
 
 
 def run(quick=False):

@@ -189,8 +189,8 @@ def abd_signs(side):
     Returns
     -------
     numpy.ndarray
-        Shape ``(25,)``: +1 for flexion DOFs; for abduction DOFs the sign that makes
-        positive abduction point away from the middle finger's axis.
+        Shape ``(25,)``, read-only: +1 for flexion DOFs; for abduction DOFs the sign that
+        makes positive abduction point away from the middle finger's axis.
 
     Notes
     -----
@@ -198,15 +198,22 @@ def abd_signs(side):
     +X is radial, so radial abduction (thumb, index, middle) is a negative Euler Z
     and ulnar abduction (ring, little) a positive one; a left hand is the opposite.
     """
-    side = _check_side(side)
-    mirror = 1.0 if side == "R" else -1.0
-    signs = np.ones(len(DOF_NAMES))
-    for k, name in enumerate(DOF_NAMES):
-        digit, _, axis = name.split(".")
-        if axis == "abd":
-            radial = digit in ("thumb", "index", "middle")
-            signs[k] = (-1.0 if radial else 1.0) * mirror
+    signs = _ABD_SIGNS.get(side) if isinstance(side, str) else None
+    if signs is None:
+        side = _check_side(side)
+        mirror = 1.0 if side == "R" else -1.0
+        signs = np.ones(len(DOF_NAMES))
+        for k, name in enumerate(DOF_NAMES):
+            digit, _, axis = name.split(".")
+            if axis == "abd":
+                radial = digit in ("thumb", "index", "middle")
+                signs[k] = (-1.0 if radial else 1.0) * mirror
+        signs.flags.writeable = False  # one array per side, shared by every caller
+        _ABD_SIGNS[side] = signs
     return signs
+
+
+_ABD_SIGNS = {}
 
 
 def _check_side(side):
