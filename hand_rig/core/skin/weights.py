@@ -36,6 +36,12 @@ from ..errors import HandRigError
 from ..skeleton import DOF_NAMES, LINKS, POINT_NAMES
 
 
+def _check_range(value, lo, hi, where, lo_open=False):
+    """Refuse a value outside ``[lo, hi]`` (``(lo, hi]`` if ``lo_open``), naming the field."""
+    if not (np.isfinite(value) and (lo < value if lo_open else lo <= value) and value <= hi):
+        span = f"> {lo:g} and at most {hi:g}" if lo_open else f"between {lo:g} and {hi:g}"
+        raise HandRigError(f"must be {span}; got {value!r}", where=where)
+
 def joint_weights(mesh, skeleton, blend=0.0):
     """Two links and weights per vertex.
 
@@ -56,8 +62,7 @@ def joint_weights(mesh, skeleton, blend=0.0):
     weights : numpy.ndarray
         ``(V, 2)`` float weights summing to 1 (``weights[:, 1] == 0`` where rigid).
     """
-    if not (np.isfinite(blend) and 0.0 <= blend <= 3.0):
-        raise HandRigError(f"must be between 0 and 3; got {blend!r}", where="joint_blend")
+    _check_range(blend, 0.0, 3.0, "joint_blend")
     v = mesh.vertices
     lab = mesh.labels
     links = np.column_stack([lab, lab]).astype(np.int64)
@@ -137,8 +142,7 @@ def surface_weights(mesh, skeleton, band=1.0):
     weights : numpy.ndarray
         ``(V, K)`` float, non-increasing along each row, summing to 1.
     """
-    if not (np.isfinite(band) and 0.0 <= band <= 3.0):
-        raise HandRigError(f"must be between 0 and 3; got {band!r}", where="surface_blend")
+    _check_range(band, 0.0, 3.0, "surface_blend")
     v = mesh.vertices
     lab = np.asarray(mesh.labels, np.int64)
     n = len(v)
@@ -247,13 +251,9 @@ def smooth_weights(mesh, skeleton, smooth=1.0, band=1.0, min_weight=1e-3):
     weights : numpy.ndarray
         ``(V, K)`` float, non-negative, non-increasing along each row, summing to 1.
     """
-    if not (np.isfinite(smooth) and 0.0 <= smooth <= 3.0):
-        raise HandRigError(f"must be between 0 and 3; got {smooth!r}", where="smooth_blend")
-    if not (np.isfinite(band) and 0.0 < band <= 3.0):
-        raise HandRigError(f"must be > 0 and at most 3; got {band!r}", where="band")
-    if not (np.isfinite(min_weight) and 0.0 <= min_weight <= 0.05):
-        raise HandRigError(f"must be between 0 and 0.05; got {min_weight!r}",
-                           where="min_weight")
+    _check_range(smooth, 0.0, 3.0, "smooth_blend")
+    _check_range(band, 0.0, 3.0, "band", lo_open=True)
+    _check_range(min_weight, 0.0, 0.05, "min_weight")
     links0, w0 = surface_weights(mesh, skeleton, band)
     if smooth == 0.0:
         return links0, w0
@@ -381,13 +381,9 @@ def optimised_weights(mesh, skeleton, target=1.8, closeness=0.1, band=1.5, poses
     """
     from scipy.optimize import minimize
 
-    if not (np.isfinite(target) and 1.2 <= target <= 3.0):
-        raise HandRigError(f"must be between 1.2 and 3; got {target!r}", where="target")
-    if not (np.isfinite(closeness) and 0.0 < closeness <= 100.0):
-        raise HandRigError(f"must be > 0 and at most 100; got {closeness!r}",
-                           where="closeness")
-    if not (np.isfinite(band) and 1.0 <= band <= 3.0):
-        raise HandRigError(f"must be between 1 and 3; got {band!r}", where="band")
+    _check_range(target, 1.2, 3.0, "target")
+    _check_range(closeness, 0.0, 100.0, "closeness", lo_open=True)
+    _check_range(band, 1.0, 3.0, "band")
     if isinstance(maxiter, bool) or not isinstance(maxiter, (int, np.integer)) or maxiter < 1:
         raise HandRigError(f"must be an integer >= 1; got {maxiter!r}", where="maxiter")
     if poses is None:
