@@ -33,6 +33,34 @@ def _names(bpy):
     return sorted(o.name for o in bpy.data.objects), sorted(m.name for m in bpy.data.meshes)
 
 
+def _assert_groups_are(skin, placement, links, w):
+    """The skin's vertex groups hold the core weights ``(links, w)`` (to 1e-6)."""
+    names = list(placement.bone_names)
+    worst = 0.0
+    for v in skin.data.vertices:
+        got = {skin.vertex_groups[g.group].name: g.weight for g in v.groups}
+        want = {names[li]: wv for li, wv in zip(links[v.index], w[v.index]) if wv > 0}
+        assert set(got) == set(want)
+        worst = max(worst, max(abs(got[n] - want[n]) for n in want))
+    assert worst < 1e-6
+
+
+def _posed_skin(bpy, arm, skin, placement, joint_deg):
+    """Pose ``arm`` in ``joint_deg`` (25 angles) and return the evaluated skin, flat."""
+    eul = np.radians(link_euler_deg(placement, joint_deg))
+    for li, name in enumerate(placement.bone_names):
+        pb = arm.pose.bones[name]
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = eul[li]
+    bpy.context.view_layer.update()
+    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = ev.to_mesh()
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    ev.to_mesh_clear()
+    return co
+
+
 def test_import_menu_and_operator(bpy_module, scene):
     bpy = bpy_module
     assert "hand_rig.import_scans" in dir(bpy.ops.hand_rig) or hasattr(bpy.ops.hand_rig,
@@ -83,17 +111,7 @@ def test_skin_follows_the_pose_as_the_core(bpy_module, scene, placement):
     bpy.ops.hand_rig.build_skin(use_preserve_volume=False)
     skin = bpy.data.objects[f"{arm.name}.skin"]
     fist = named_poses()["fist"]
-    eul = np.radians(link_euler_deg(placement, fist))
-    for li, name in enumerate(placement.bone_names):
-        pb = arm.pose.bones[name]
-        pb.rotation_mode = "XYZ"
-        pb.rotation_euler = eul[li]
-    bpy.context.view_layer.update()
-    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    me = ev.to_mesh()
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
-    ev.to_mesh_clear()
+    co = _posed_skin(bpy, arm, skin, placement, fist)
     ref = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", placement).mesh
     # The skin's own rest vertices and labels (cut with the armature as the placement;
     # float32 bones may flip the label of a vertex on a boundary).
@@ -206,14 +224,7 @@ def test_surface_blend_weights(bpy_module, scene, placement):
     sk = placement_from_armature(arm)  # the placement the object was built with
     links, w = surface_weights(build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz",
                                           sk).mesh, sk, 1.0)
-    names = list(placement.bone_names)
-    worst = 0.0
-    for v in skin.data.vertices:
-        got = {skin.vertex_groups[g.group].name: g.weight for g in v.groups}
-        want = {names[li]: wv for li, wv in zip(links[v.index], w[v.index]) if wv > 0}
-        assert set(got) == set(want)
-        worst = max(worst, max(abs(got[n] - want[n]) for n in want))
-    assert worst < 1e-6
+    _assert_groups_are(skin, placement, links, w)
     assert max(len(v.groups) for v in skin.data.vertices) > 2
 
 
@@ -237,27 +248,10 @@ def test_smooth_blend_weights_and_deformation(bpy_module, scene, placement):
     sk = placement_from_armature(arm)
     mesh = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", sk).mesh
     links, w = smooth_weights(mesh, sk, 1.0)
-    names = list(placement.bone_names)
-    worst = 0.0
-    for v in skin.data.vertices:
-        got = {skin.vertex_groups[g.group].name: g.weight for g in v.groups}
-        want = {names[li]: wv for li, wv in zip(links[v.index], w[v.index]) if wv > 0}
-        assert set(got) == set(want)
-        worst = max(worst, max(abs(got[n] - want[n]) for n in want))
-    assert worst < 1e-6
+    _assert_groups_are(skin, placement, links, w)
     # Pose the armature (fist): the evaluated skin is the core's linear blend.
     fist = named_poses()["fist"]
-    eul = np.radians(link_euler_deg(placement, fist))
-    for li, name in enumerate(placement.bone_names):
-        pb = arm.pose.bones[name]
-        pb.rotation_mode = "XYZ"
-        pb.rotation_euler = eul[li]
-    bpy.context.view_layer.update()
-    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    me = ev.to_mesh()
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
-    ev.to_mesh_clear()
+    co = _posed_skin(bpy, arm, skin, placement, fist)
     core = deform(mesh, sk, fist, (links, w))
     assert np.max(np.linalg.norm(co.reshape(-1, 3) - core, axis=1)) < 1e-4
 
@@ -278,17 +272,7 @@ def test_preserve_volume_deforms_as_the_core_dual_quaternions(bpy_module, scene,
     mesh = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", sk).mesh
     weights = smooth_weights(mesh, sk, 1.0)
     fist = named_poses()["fist"]
-    eul = np.radians(link_euler_deg(placement, fist))
-    for li, name in enumerate(placement.bone_names):
-        pb = arm.pose.bones[name]
-        pb.rotation_mode = "XYZ"
-        pb.rotation_euler = eul[li]
-    bpy.context.view_layer.update()
-    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    me = ev.to_mesh()
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
-    ev.to_mesh_clear()
+    co = _posed_skin(bpy, arm, skin, placement, fist)
     co = co.reshape(-1, 3)
     dqs = deform(mesh, sk, fist, weights, preserve_volume=True)
     assert np.max(np.linalg.norm(co - dqs, axis=1)) < 1e-4
@@ -319,26 +303,9 @@ def test_optimise_blend_weights_and_deformation(bpy_module, scene, placement):
     sk = placement_from_armature(arm)
     mesh = build_skin(SAMPLE / "palmar.npz", SAMPLE / "dorsal.npz", sk).mesh
     links, w = optimised_weights(mesh, sk)
-    names = list(placement.bone_names)
-    worst = 0.0
-    for v in skin.data.vertices:
-        got = {skin.vertex_groups[g.group].name: g.weight for g in v.groups}
-        want = {names[li]: wv for li, wv in zip(links[v.index], w[v.index]) if wv > 0}
-        assert set(got) == set(want)
-        worst = max(worst, max(abs(got[n] - want[n]) for n in want))
-    assert worst < 1e-6
+    _assert_groups_are(skin, placement, links, w)
     assert max(len(v.groups) for v in skin.data.vertices) > 2
     fist = named_poses()["fist"]
-    eul = np.radians(link_euler_deg(placement, fist))
-    for li, name in enumerate(placement.bone_names):
-        pb = arm.pose.bones[name]
-        pb.rotation_mode = "XYZ"
-        pb.rotation_euler = eul[li]
-    bpy.context.view_layer.update()
-    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    me = ev.to_mesh()
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
-    ev.to_mesh_clear()
+    co = _posed_skin(bpy, arm, skin, placement, fist)
     core = deform(mesh, sk, fist, (links, w))
     assert np.max(np.linalg.norm(co.reshape(-1, 3) - core, axis=1)) < 1e-4
