@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
 import os
-import tempfile
+import secrets
+import socket
 from pathlib import Path
 
 from .errors import HandRigError
@@ -104,11 +107,68 @@ def loads_json(text, where=None):
                            where=where) from None
 
 
+#: ``[pid, token]``: the per-process part of temporary names (made again after a fork).
+_TMP_TOKEN = [None, ""]
+_TMP_COUNT = itertools.count()
+
+
+def temp_name(path):
+    """A fresh temporary name beside ``path``: ``.STEM.HOST-PID-RANDOM-N.tmp.EXT``.
+
+    Unique across processes and machines sharing a folder (host name, process id, a
+    random token per process and a counter), without creating the file (``mkstemp``
+    costs a quarter of a millisecond per file on the dataset's hot path). Dataset resume
+    finds a killed run's leftovers by the leading dot and ``.tmp``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The destination.
+
+    Returns
+    -------
+    str
+    """
+    folder, name = os.path.split(os.fspath(path))
+    stem, ext = os.path.splitext(name)
+    pid = os.getpid()
+    if _TMP_TOKEN[0] != pid:
+        _TMP_TOKEN[:] = [pid, f"{socket.gethostname()}-{pid}-{secrets.token_hex(4)}"]
+    return os.path.join(folder, f".{stem}.{_TMP_TOKEN[1]}-{next(_TMP_COUNT)}.tmp{ext}")
+
+
+@contextlib.contextmanager
+def replacing(path, tmp):
+    """Context: the body writes ``tmp``; then it is renamed onto ``path``, or removed.
+
+    A reader (or a crash) never sees a partial ``path``: either the old content or the
+    new one. If the body (or the rename) fails, ``tmp`` is removed and the error raised.
+
+    Parameters
+    ----------
+    path, tmp : str or os.PathLike
+        Destination and temporary file (same folder: :func:`temp_name`).
+
+    Yields
+    ------
+    str or os.PathLike
+        ``tmp``.
+    """
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
 def write_atomic(path, data, durable=True):
     """Write bytes or text to ``path`` through a temporary file and a rename.
 
     A reader (or a crash) never sees a partial file: either the old content or the
-    new one exists. The temporary is ``.NAME.XXXXXXXX.tmp`` in the same folder.
+    new one exists (:func:`replacing`). The temporary is :func:`temp_name`, created
+    exclusively, with the mode a plain ``open()`` gives.
 
     Parameters
     ----------
@@ -119,31 +179,14 @@ def write_atomic(path, data, durable=True):
     durable : bool
         ``fsync`` before the rename, so the new content survives a power loss too.
     """
-    path = Path(path)
     if isinstance(data, str):
         data = data.encode("utf-8")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        # mkstemp makes the file private (0600); give it the mode a plain open() would.
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            if durable:
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
-def _umask():
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    tmp = temp_name(path)
+    with replacing(path, tmp), open(tmp, "xb") as fh:
+        fh.write(data)
+        if durable:
+            fh.flush()
+            os.fsync(fh.fileno())
 
 
 def write_json(path, obj, indent=2):

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import copy
 import logging
+import os
 import time
 from pathlib import Path
 
 from ..core.dataset.sequence import parse_sequence
 from ..core.errors import HandRigError
+from ..core.jsonio import replacing, temp_name
 
 log = logging.getLogger(__name__)
 
@@ -99,13 +101,12 @@ def make_video(frames, path, fps=12):
         r.ffmpeg.codec = "H264"
         r.ffmpeg.constant_rate_factor = "MEDIUM"
         r.use_file_extension = False
-        tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-        r.filepath = str(tmp)
-        with bpy.context.temp_override(scene=vs):
-            bpy.ops.render.render(animation=True, scene=vs.name)
-        if not tmp.is_file() or not tmp.stat().st_size:
-            raise HandRigError("Blender wrote no video", where=str(path))
-        tmp.replace(path)
+        with replacing(path, temp_name(path)) as tmp:
+            r.filepath = tmp
+            with bpy.context.temp_override(scene=vs):
+                bpy.ops.render.render(animation=True, scene=vs.name)
+            if not os.path.isfile(tmp) or not os.path.getsize(tmp):
+                raise HandRigError("Blender wrote no video", where=str(path))
     finally:
         bpy.data.scenes.remove(vs)
     return True

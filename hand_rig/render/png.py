@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 
@@ -42,22 +40,18 @@ def write_png(pixels, path):
     """
     import bpy
 
-    from .scene import _tmp_beside
+    from ..core.jsonio import replacing, temp_name
 
     px = np.asarray(pixels, dtype=np.float32)
     h, w = px.shape[:2]
     rgba = np.ones((h, w, 4), dtype=np.float32)
     rgba[..., :3] = px[..., :3]
     img = bpy.data.images.new("hand_rig_png", w, h, alpha=False)
-    tmp = _tmp_beside(path)
     try:
-        img.pixels.foreach_set(rgba[::-1].ravel())  # Blender stores rows bottom-up
-        img.filepath_raw = tmp
-        img.file_format = "PNG"
-        img.save()
-        Path(tmp).replace(path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with replacing(path, temp_name(path)) as tmp:
+            img.pixels.foreach_set(rgba[::-1].ravel())  # Blender stores rows bottom-up
+            img.filepath_raw = tmp
+            img.file_format = "PNG"
+            img.save()
     finally:
         bpy.data.images.remove(img)

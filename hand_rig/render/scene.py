@@ -38,12 +38,9 @@ when the scene is built.
 
 from __future__ import annotations
 
-import itertools
 import logging
 import math
 import os
-import secrets
-import socket
 import tempfile
 import time
 import weakref
@@ -63,6 +60,7 @@ from ..core.dataset.visibility import (
 )
 from ..core.errors import HandRigError
 from ..core.fk import link_euler_deg
+from ..core.jsonio import replacing, temp_name
 from ..core.skeleton import LINK_NAMES, LINKS, Skeleton
 
 log = logging.getLogger(__name__)
@@ -141,26 +139,6 @@ def _set_image_format(settings, kind):
     settings.color_mode = mode
     settings.color_depth = "8"
     settings.compression = PNG_COMPRESSION
-
-
-#: ``[pid, token]``: the per-process part of temporary names (made again after a fork).
-_TMP_TOKEN = [None, ""]
-_TMP_COUNT = itertools.count()
-
-
-def _tmp_beside(path):
-    """A temporary name beside ``path``: ``.STEM.HOST-PID-RANDOM-N.tmp.EXT`` (not created).
-
-    Unique across processes and machines sharing an output folder without creating the
-    file first (``mkstemp`` costs a quarter of a millisecond per image); Blender's image
-    writer creates it with the mode a plain ``open()`` gives.
-    """
-    folder, name = os.path.split(os.fspath(path))
-    stem, ext = os.path.splitext(name)
-    pid = os.getpid()
-    if _TMP_TOKEN[0] != pid:
-        _TMP_TOKEN[:] = [pid, f"{socket.gethostname()}-{pid}-{secrets.token_hex(4)}"]
-    return os.path.join(folder, f".{stem}.{_TMP_TOKEN[1]}-{next(_TMP_COUNT)}.tmp{ext}")
 
 
 def _scratch_dir():
@@ -253,8 +231,7 @@ def save_render_atomic(scene, path, kind):
     kind : {"rgb", "grey", "exr"}
     """
     _set_image_format(scene.render.image_settings, kind)
-    tmp = _tmp_beside(path)
-    try:
+    with replacing(path, temp_name(path)) as tmp:
         _save_render(scene, tmp, path)
         try:
             size = os.path.getsize(tmp)
@@ -263,13 +240,6 @@ def save_render_atomic(scene, path, kind):
         if not size:
             raise HandRigError("Blender wrote an empty file or none (disk full?)",
                                where=str(path))
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def sample_scans():
