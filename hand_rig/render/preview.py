@@ -56,7 +56,7 @@ def dataset_preview(dataset_dir, path, count=8, columns=4, tile=192):
             raise HandRigError(f"expected an integer between {lo} and {hi}; got {v!r}",
                                where=name)
     root = Path(dataset_dir)
-    anns = iter_annotations(root)[:count]
+    anns = iter_annotations(root, limit=count)  # only the annotations shown are read
     if not anns:
         raise HandRigError("the dataset has no finished sample yet", where=str(root))
     tiles = []

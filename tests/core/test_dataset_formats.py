@@ -261,6 +261,7 @@ def test_freihand_and_coco_exports(tmp_path):
     generate(tmp_path / "d", count=3, seed=2, config=cfg)
     anns = export.iter_annotations(tmp_path / "d")
     assert [i for i, _ in anns] == [0, 1, 2]
+    assert export.iter_annotations(tmp_path / "d", limit=2) == anns[:2]
     n = export.freihand(anns, tmp_path / "fh")
     assert n == 3
     K = np.array(json.loads((tmp_path / "fh/K.json").read_text()))

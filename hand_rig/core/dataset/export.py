@@ -35,12 +35,14 @@ def _order(order):
     return ORDERS[order]
 
 
-def iter_annotations(dataset_dir):
+def iter_annotations(dataset_dir, limit=None):
     """Finished annotations of a dataset directory, by sample index.
 
     Parameters
     ----------
     dataset_dir : str or os.PathLike
+    limit : int, optional
+        Read only the first ``limit`` (by index); all by default.
 
     Returns
     -------
@@ -50,7 +52,8 @@ def iter_annotations(dataset_dir):
     if not (d / layout.INFO).is_file():
         raise HandRigError(f"not a hand_rig dataset directory (no {layout.INFO})", where=str(d))
     done = layout.read_manifest(d, verify=False)
-    return [(i, read_json(d / done[i]["files"]["annotation"])) for i in sorted(done)]
+    indices = sorted(done)[:limit]
+    return [(i, read_json(d / done[i]["files"]["annotation"])) for i in indices]
 
 
 def freihand(annotations, out_dir, order="hand_rig"):
