@@ -51,23 +51,37 @@ class PostureResult:
     angles : numpy.ndarray
         Shape ``(25,)``, degrees, SPEC DOF order.
     energy : float
-        Unnaturalness ``J`` (Eq. 10) of the posture.
+        Unnaturalness ``J`` (Eq. 10) of the posture (computed on first access).
     warnings : list of str
         E.g. pins outside their limits.
     pinned : tuple of str
         DOFs that were given.
     """
 
-    __slots__ = ("angles", "energy", "warnings", "pinned", "_model", "_strength", "_active")
+    __slots__ = ("angles", "warnings", "pinned", "_model", "_strength", "_active", "_energy",
+                 "_solver")
 
-    def __init__(self, model, angles, energy, warnings, pinned, strength, active):
+    def __init__(self, model, angles, solver, warnings, pinned, strength, active):
         self._model = model
         self.angles = angles
-        self.energy = energy
+        self._solver = solver
+        self._energy = None
         self.warnings = warnings
         self.pinned = pinned
         self._strength = strength
         self._active = active
+
+    @property
+    def energy(self):
+        """Unnaturalness ``J`` (Eq. 10), computed on first access.
+
+        The live solve in Blender asks for it only when the panel shows it.
+        """
+        if self._energy is None:
+            s = self._solver
+            r = s.A_s @ self.angles + s.b_s
+            self._energy = 0.5 * float(r @ r)
+        return self._energy
 
     @property
     def angles_deg(self):
@@ -168,6 +182,9 @@ class PinnedSolver:
         self.M[self.P, self.P] = 1.0
         self.c = np.zeros(_N)
         self.c[self.F] = self.c0
+        # The same map with c as a last row: theta = [X, 1] @ Mc, one product for a
+        # single posture (a small numpy call costs microseconds on cold caches).
+        self.Mc = np.vstack([self.M, self.c])
         self.pin_lo = model.min_deg[self.P]
         self.pin_hi = model.max_deg[self.P]
         # Plain-Python copies for solve_checked's per-frame path (no small numpy calls).
@@ -438,7 +455,7 @@ def solve_single(model, torques, pins, use_limits, strength):
     -------
     PostureResult
     """
-    x = _torque_vector(torques)
+    x = np.append(_torque_vector(torques), 1.0)
     if strength != 1.0:
         strength = _check_strength(strength)
     if pins:
@@ -478,8 +495,11 @@ def _outside(theta, limit_rows):
 
 
 def _finish(model, solver, x, warnings, use_limits, strength):
-    """Solve for the free DOFs of ``x`` (torques, pinned angles in place) and package."""
-    theta = x @ solver.M + solver.c
+    """Solve for the free DOFs and package.
+
+    ``x``: 26 values, the torques with the pinned angles in place, then 1.0.
+    """
+    theta = np.dot(x, solver.Mc)
     active = _NO_ACTIVE
     if use_limits and _outside(theta.tolist(), solver.limit_rows):
         free, act = solver.box_single(theta[solver.F])
@@ -488,9 +508,7 @@ def _finish(model, solver, x, warnings, use_limits, strength):
         if act is None:
             act = (free <= solver.lo + 1e-9) | (free >= solver.hi - 1e-9)
         active[solver.F] = act
-    r = solver.A_s @ theta + solver.b_s
-    energy = 0.5 * float(r @ r)
-    return PostureResult(model, theta, energy, warnings, solver.pinned_names, strength, active)
+    return PostureResult(model, theta, solver, warnings, solver.pinned_names, strength, active)
 
 
 def solve_checked(model, torques, pins, use_limits, strength):
@@ -530,6 +548,7 @@ def solve_checked(model, torques, pins, use_limits, strength):
         if values is None or not math.isfinite(sum(values)):
             return solve_single(model, torques, pins, use_limits, strength)  # raises
         x = list(torques)
+        x.append(1.0)
         outside = False
         for (k, lo, hi), v in zip(solver.pin_rows, values):
             x[k] = v
@@ -539,8 +558,59 @@ def solve_checked(model, torques, pins, use_limits, strength):
             warnings = _pin_warnings(model, solver, np.array(values))
         x = np.array(x, dtype=np.float64)
     else:
-        x = np.array(torques, dtype=np.float64)
+        x = np.array(list(torques) + [1.0], dtype=np.float64)
     return _finish(model, solver, x, warnings, use_limits, strength)
+
+
+def pinned_solver(model, names, strength):
+    """The precomputed solver of ``model`` for one pin set and strength (cached).
+
+    Parameters
+    ----------
+    model : PostureModel
+        The model.
+    names : frozenset of str
+        The pinned DOFs.
+    strength : float
+        Scale on the rule weights, finite and >= 0 (not checked).
+
+    Returns
+    -------
+    PinnedSolver
+    """
+    return _solver(model, names, strength)
+
+
+def solve_prepared(model, solver, x, use_limits, strength):
+    """Fastest entry, for a caller holding the solver of its pin set (the live solve).
+
+    Same result as :func:`solve_checked` for the same inputs, bit for bit.
+
+    Parameters
+    ----------
+    model : PostureModel
+        The model.
+    solver : PinnedSolver
+        From :func:`pinned_solver` for this pin set and ``strength``.
+    x : list of float
+        26 values: the torques (SPEC DOF order) with the pinned angles in degrees in
+        their place, then 1.0. All finite (not checked).
+    use_limits : bool
+        Keep free DOFs inside their limits.
+    strength : float
+        As given to :func:`pinned_solver`.
+
+    Returns
+    -------
+    PostureResult
+    """
+    warnings = []
+    for k, lo, hi in solver.pin_rows:
+        v = x[k]
+        if v < lo or v > hi:
+            warnings = _pin_warnings(model, solver, np.array([x[r[0]] for r in solver.pin_rows]))
+            break
+    return _finish(model, solver, np.array(x, dtype=np.float64), warnings, use_limits, strength)
 
 
 def _is_number(v):

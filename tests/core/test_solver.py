@@ -229,12 +229,20 @@ def test_checked_entry_equals_solve_bit_for_bit(pins, data, use_limits, strength
     want = MODEL.solve(torques=tau, pins=given_ or None, use_limits=use_limits,
                        strength=strength)
     got = solver_mod.solve_checked(MODEL, tau, given_, use_limits, strength)
-    np.testing.assert_array_equal(got.angles, want.angles)
-    assert got.energy == want.energy
-    assert got.warnings == want.warnings
-    assert got.pinned == want.pinned
-    assert got.at_limit == want.at_limit
-    assert got.inner_torques == want.inner_torques
+    # The prepared entry (the live solve's, with the solver of its pin set held).
+    x = list(tau) + [1.0]
+    for name, v in given_.items():
+        x[DOF_NAMES.index(name)] = v
+    prepared = solver_mod.solve_prepared(
+        MODEL, solver_mod.pinned_solver(MODEL, frozenset(given_), strength), x, use_limits,
+        strength)
+    for res in (got, prepared):
+        np.testing.assert_array_equal(res.angles, want.angles)
+        assert res.energy == want.energy
+        assert res.warnings == want.warnings
+        assert res.pinned == want.pinned
+        assert res.at_limit == want.at_limit
+        assert res.inner_torques == want.inner_torques
 
 
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), "ten"])
