@@ -36,7 +36,7 @@ from bpy.app.handlers import persistent
 from ..core.errors import HandRigError
 from ..core.model import PostureModel
 from ..core.skeleton import DOF_NAMES, LINKS, Skeleton
-from ..core.solver import solve_checked
+from ..core.solver import pinned_solver, solve_checked, solve_prepared
 from . import anim, props
 from .props import DOF_SLOTS
 
@@ -52,6 +52,9 @@ _SKELETONS = {}
 #: Object name -> RigState; plain data only (no Blender references).
 _STATE = {}
 _RENDERING = [False]
+#: Hands written untagged in this frame change, and the depsgraphs written (pointers).
+_WRITTEN = []
+_TARGETS = set()
 _SUSPENDED = [0]
 
 
@@ -64,6 +67,7 @@ class suspended:
 
     def __exit__(self, *exc):
         _SUSPENDED[0] -= 1
+        invalidate()  # evaluations inside ran without our checks
         return False
 
 
@@ -71,7 +75,8 @@ class RigState:
     """What the live solve remembers about one rig between calls (plain data only)."""
 
     __slots__ = ("result", "error", "warnings", "model_text", "model", "skel_text",
-                 "skeleton", "signs", "bone_keys", "pidx", "plan_key", "plan")
+                 "skeleton", "signs", "bone_keys", "pidx", "plan_key", "plan", "checked",
+                 "memo", "solved", "scale_warn", "solver")
 
     def __init__(self):
         self.result = None
@@ -86,6 +91,11 @@ class RigState:
         self.pidx = None
         self.plan_key = None
         self.plan = None
+        self.checked = -1  # the _GEN[0] at which bones and plan were last checked
+        self.memo = None  # (_GEN[0], plan, {frame: animated input values})
+        self.solved = None  # (model, {inputs: PostureResult}), frame solves only
+        self.scale_warn = ()
+        self.solver = None  # (model, pin indices, strength, PinnedSolver)
 
 
 def state(ob):
@@ -206,11 +216,13 @@ class _Plan:
     ``t_static`` ``(k, bone slot, key)``, ``t_anim`` ``(k, fcurve, bone slot, key)``,
     ``p_keyed`` ``(k, fcurve, flat)``, ``p_static`` ``(k, bone slot, key, flat)`` and
     ``p_anim`` ``(k, fcurve, bone slot, key, flat)``; ``flat`` indexes the
-    ``rotation_euler`` buffer of all pose bones.
+    ``rotation_euler`` buffer of all pose bones. ``rot_anim`` ``(fcurve, flat)``:
+    animated DOF rotations that are not given for being keyed ("pin keyed channels"
+    off); a frame solve reads them at the frame, as a pin flag may still give them.
     """
 
     __slots__ = ("rows", "dof_bones", "fc_check", "keyed", "t_static", "t_anim", "p_keyed",
-                 "p_static", "p_anim", "kflat")
+                 "p_static", "p_anim", "kflat", "rot_anim")
 
 
 def _plan(ob, st, skeleton, fcurves, pin_keyed):
@@ -241,6 +253,7 @@ def _plan(ob, st, skeleton, fcurves, pin_keyed):
     plan.dof_bones = [st.pidx[link] for link in dof_links]
     rows, keyed = [], []
     plan.t_static, plan.t_anim, plan.p_keyed, plan.p_static, plan.p_anim = [], [], [], [], []
+    plan.rot_anim = []
     for s in DOF_SLOTS:
         link = LINKS_INDEX[s.link]
         bi = slot_of_link[link]
@@ -248,6 +261,8 @@ def _plan(ob, st, skeleton, fcurves, pin_keyed):
         tfc = found.get(("torque", s.k), -1)
         pfc = found.get(("pin", s.k), -1)
         rfc = found.get(("rot", s.k), -1) if pin_keyed else -1
+        if not pin_keyed and ("rot", s.k) in found:
+            plan.rot_anim.append((found["rot", s.k], flat))
         rows.append((s.k, s.name, bi, s.torque_key, s.pin_key, tfc, pfc, rfc, flat))
         if tfc >= 0:
             plan.t_anim.append((s.k, tfc, bi, s.torque_key))
@@ -294,17 +309,38 @@ class Inputs:
     use_limits : bool
     rot : array.array
         ``'f'`` (float32), ``3 * n_bones``: every pose bone's ``rotation_euler`` as read.
+    pin_k : tuple of int
+        Indices of the pinned DOFs (the order of ``pins``).
+    x : list of float
+        The solver's input vector: ``torques`` with the pinned angles (degrees) in
+        place, then 1.0 (:func:`hand_rig.core.solver.solve_prepared`).
     """
 
-    __slots__ = ("torques", "pins", "keyed", "strength", "use_limits", "rot")
+    __slots__ = ("torques", "keyed", "strength", "use_limits", "rot", "pin_k", "x")
+
+    @property
+    def pins(self):
+        """DOF name -> given angle in degrees (built from ``pin_k`` and ``x``)."""
+        x = self.x
+        return {DOF_NAMES[k]: x[k] for k in self.pin_k}
 
 
-def _gather(ob, st, skeleton, frame, arm=None):
-    if arm is None:
-        arm = ob.data
+def _structure(ob, st, skeleton, arm, quiet):
+    """Pose bones, read plan and F-curves (a list) of a rig, checked unless ``quiet``.
+
+    ``quiet``: no object, armature, action, scene or collection was tagged since the
+    last evaluation (:func:`_quiet`), and this rig was checked since the last
+    :func:`invalidate`: the bone names and F-curve channels are then as checked and
+    are not compared again (renaming a bone, editing a channel and reassigning an
+    action all tag). Settings and inputs, which scripts may set without tagging, are
+    read every time.
+    """
+    pin_keyed = props.setting(arm, props.KEY_PIN_KEYED)
+    plan = st.plan
+    if quiet and st.checked == _GEN[0] and plan is not None and st.plan_key[3] == pin_keyed:
+        return ob.pose.bones, plan, None  # F-curves fetched when needed (_animated)
     bones, _ = _bone_index(ob, st, skeleton)
     fcurves = anim.fcurves_of(ob)
-    pin_keyed = props.setting(arm, props.KEY_PIN_KEYED)
     plan = _plan(ob, st, skeleton, fcurves, pin_keyed)
     # One slice fetches every curve (and below every bone) in a single call: indexing
     # the collections one item at a time costs several times more per item.
@@ -316,12 +352,64 @@ def _gather(ob, st, skeleton, frame, arm=None):
             plan = _plan(ob, st, skeleton, fcurves, pin_keyed)
             fcl = fcurves[:] if plan.fc_check else None
             break
+    st.checked = _GEN[0]
+    return bones, plan, fcl
+
+
+def _fcurve_list(ob):
+    fcurves = anim.fcurves_of(ob)
+    if fcurves is None:  # unreachable while quiet: removing an action tags
+        invalidate()
+        raise HandRigError("its action changed while the frame was solved; it is solved "
+                           "again at the next update", where=ob.name)
+    return fcurves[:]
+
+
+_NO_ANIMATION = ((), (), (), ())
+
+
+def _animated(ob, st, plan, fcl, frame):
+    """Animated inputs at ``frame``, in plan order.
+
+    Four tuples: torques, keyed angles, pin flags, other animated rotations.
+    Memoised per frame until the next :func:`invalidate` (any tag of an action or
+    object invalidates; keyframe edits tag their action), so a playback loop
+    evaluates each F-curve once per frame, not once per pass.
+    """
+    if not plan.fc_check:
+        return _NO_ANIMATION
+    memo = st.memo
+    if memo is None or memo[0] != _GEN[0] or memo[1] is not plan:
+        memo = st.memo = (_GEN[0], plan, {})
+    vals = memo[2].get(frame)
+    if vals is None:
+        if fcl is None:
+            fcl = _fcurve_list(ob)
+        vals = (tuple(fcl[r[1]].evaluate(frame) for r in plan.t_anim),
+                tuple(fcl[r[1]].evaluate(frame) for r in plan.p_keyed),
+                tuple(fcl[r[1]].evaluate(frame) for r in plan.p_anim),
+                tuple(fcl[r[0]].evaluate(frame) for r in plan.rot_anim))
+        if len(memo[2]) >= 4096:
+            memo[2].clear()
+        memo[2][frame] = vals
+    return vals
+
+
+def _gather(ob, st, skeleton, frame, arm=None, quiet=False):
+    """Read a rig's inputs: ``(Inputs, pose bones)`` (the bones for this call only)."""
+    if arm is None:
+        arm = ob.data
+    bones, plan, fcl = _structure(ob, st, skeleton, arm, quiet)
     rot = array("f", bytes(12 * len(bones)))
     bones.foreach_get("rotation_euler", rot)
     allb = bones[:]
     dbs = [allb[i] for i in plan.dof_bones]
     torques = [0.0] * _N
     pin_k, pin_v = [], []
+    if frame is not None:
+        tv, kv, av, rv = _animated(ob, st, plan, fcl, frame)
+        for r, v in zip(plan.rot_anim, rv):
+            rot[r[1]] = v  # the pose at this frame, where a pin flag gives it
     try:
         # Fast path; anything unusual (missing or non-numeric property) is re-read
         # below by _slow_inputs, which names the offending property.
@@ -335,15 +423,15 @@ def _gather(ob, st, skeleton, frame, arm=None):
                 pin_v.append(rot[flat])
             p_rows = plan.p_static + [(k, bi, key, flat) for k, _, bi, key, flat in plan.p_anim]
         else:
-            for k, fc, _bi, _key in plan.t_anim:
-                torques[k] = fcl[fc].evaluate(frame)
-            for k, fc, _flat in plan.p_keyed:
-                pin_k.append(k)
-                pin_v.append(fcl[fc].evaluate(frame))
-            for k, fc, _bi, _key, flat in plan.p_anim:
-                if fcl[fc].evaluate(frame) >= 0.5:
-                    pin_k.append(k)
-                    pin_v.append(rot[flat])
+            for r, v in zip(plan.t_anim, tv):
+                torques[r[0]] = v
+            for r, v in zip(plan.p_keyed, kv):
+                pin_k.append(r[0])
+                pin_v.append(v)
+            for r, v in zip(plan.p_anim, av):
+                if v >= 0.5:
+                    pin_k.append(r[0])
+                    pin_v.append(rot[r[4]])
             p_rows = plan.p_static
         for k, bi, key, flat in p_rows:
             p = dbs[bi][key]
@@ -354,11 +442,17 @@ def _gather(ob, st, skeleton, frame, arm=None):
         if not math.isfinite(total):
             raise ValueError
     except (KeyError, TypeError, ValueError):
+        if fcl is None and frame is not None and plan.fc_check:
+            fcl = _fcurve_list(ob)
         torques, pin_k, pin_v = _slow_inputs(plan, dbs, fcl, rot, frame)
     signs = st.signs
-    pins = {DOF_NAMES[k]: math.degrees(v) * signs[k] for k, v in zip(pin_k, pin_v)}
+    x = list(torques)
+    for k, v in zip(pin_k, pin_v):
+        x[k] = math.degrees(v) * signs[k]
+    x.append(1.0)
     inp = Inputs()
-    inp.torques, inp.pins, inp.keyed, inp.rot = torques, pins, plan.keyed, rot
+    inp.torques, inp.keyed, inp.rot, inp.pin_k, inp.x = torques, plan.keyed, rot, \
+        tuple(pin_k), x
     strength = arm.get(props.KEY_STRENGTH, 1.0)
     if type(strength) is not float:
         strength = _number(strength, f"{arm.name}[{props.KEY_STRENGTH!r}]")
@@ -367,7 +461,7 @@ def _gather(ob, st, skeleton, frame, arm=None):
                            where=f"{arm.name}[{props.KEY_STRENGTH!r}]")
     inp.strength = strength
     inp.use_limits = props.setting(arm, props.KEY_USE_LIMITS)
-    return inp
+    return inp, allb
 
 
 def _pin_flag(value, bone, key):
@@ -410,7 +504,7 @@ def read_inputs(ob, frame=None):
     Inputs
     """
     skeleton, _ = rig_data(ob)
-    return _gather(ob, state(ob), skeleton, frame)
+    return _gather(ob, state(ob), skeleton, frame)[0]
 
 
 LINKS_INDEX = {link.name: i for i, link in enumerate(LINKS)}
@@ -459,33 +553,116 @@ def solve_rig(ob, frame=None, write=True):
     return _solve(ob, ob.data, state(ob), skeleton, model, frame, write)
 
 
-def _solve(ob, arm, st, skeleton, model, frame, write):
-    """:func:`solve_rig` for a hand whose data and state the caller has fetched."""
-    _check_object(ob)
-    inp = _gather(ob, st, skeleton, frame, arm)
-    # The inputs are checked by _gather: the solver's lean entry skips re-checking them
-    # (same result as model.solve, bit for bit).
-    res = solve_checked(model, inp.torques, inp.pins, inp.use_limits, inp.strength)
+def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False):
+    """:func:`solve_rig` for a hand whose data and state the caller has fetched.
+
+    ``targets``: see :func:`_write`; ``quiet``: see :func:`_structure`. A quiet
+    frame solve (the handler's, during playback) reuses the result of identical
+    inputs (:func:`_memo_solve`) and the last object-scale warning (scale edits tag).
+    """
+    checked = quiet and st.checked == _GEN[0]
+    if not checked:
+        _check_object(ob)  # entering Edit Mode tags the object: not quiet then
+    inp, allb = _gather(ob, st, skeleton, frame, arm, quiet)
+    free = None
+    if not math.isfinite(sum(inp.x)):  # a pinned angle is not: the full entry names it
+        res = solve_checked(model, inp.torques, inp.pins, inp.use_limits, inp.strength)
+    elif quiet:
+        res, free = _memo_solve(st, model, inp)
+    else:
+        # The inputs are checked by _gather: the solver's lean entry skips re-checking
+        # them (same result as model.solve, bit for bit).
+        res = solve_prepared(model, _solver_of(st, model, inp), inp.x, inp.use_limits,
+                             inp.strength)
     if write:
-        _write(ob, st, inp, res.angles)
+        _write(ob, st, inp, res, targets, allb, free)
     st.result = res
-    warn = _scale_warnings(ob)
+    if not checked:
+        st.scale_warn = _scale_warnings(ob)
+    warn = st.scale_warn
     st.warnings = tuple(res.warnings) + warn if (res.warnings or warn) else ()
     return res
 
 
-def _write(ob, st, inp, angles_deg):
-    """Write the free DOFs' Euler angles in one call, only if one of them changes."""
-    pins, signs = inp.pins, st.signs
+def _solver_of(st, model, inp):
+    """The core's solver for this pin set and strength (the last one kept on ``st``)."""
+    hit = st.solver
+    if hit is not None and hit[0] is model and hit[1] == inp.pin_k and hit[2] == inp.strength:
+        return hit[3]
+    solver = pinned_solver(model, frozenset(DOF_NAMES[k] for k in inp.pin_k), inp.strength)
+    st.solver = (model, inp.pin_k, inp.strength, solver)
+    return solver
+
+
+def _free_values(st, inp, angles_deg):
+    """``(flat index, radians)`` of the free DOFs: what :func:`_write` puts in the pose."""
+    pinned, signs = inp.pin_k, st.signs
     angles = angles_deg.tolist()
-    new = array("f", inp.rot)
-    for k, name, flat in st.plan.kflat:
-        if name not in pins:
-            new[flat] = math.radians(angles[k] * signs[k])  # rounded to float32 here
-    if new == inp.rot:
+    return [(flat, math.radians(angles[k] * signs[k])) for k, _name, flat in st.plan.kflat
+            if k not in pinned]
+
+
+def _memo_solve(st, model, inp):
+    """The solve of ``inp`` and its free values, memoised per model on exact inputs.
+
+    A playback loop revisits the same inputs every pass; the solve is a pure function
+    of them, so a hit returns the same result (its angles made read-only).
+    """
+    memo = st.solved
+    if memo is None or memo[0] is not model:
+        memo = st.solved = (model, {})
+    key = (inp.pin_k, tuple(inp.x), inp.use_limits, inp.strength)
+    hit = memo[1].get(key)
+    if hit is None:
+        res = solve_prepared(model, _solver_of(st, model, inp), inp.x, inp.use_limits,
+                             inp.strength)
+        res.angles.flags.writeable = False
+        hit = (res, _free_values(st, inp, res.angles))
+        if len(memo[1]) >= 4096:
+            memo[1].clear()
+        memo[1][key] = hit
+    return hit
+
+
+def _write(ob, st, inp, res, targets, allb, free=None):
+    """Write the free DOFs' Euler angles, only if one of them changes.
+
+    ``targets`` is ``None`` for a tagged write: the object is tagged and every
+    depsgraph re-syncs it from the original (an extra pass when evaluation is over).
+    Before a frame is evaluated (``frame_change_pre``), ``targets`` lists the
+    depsgraphs of the scene's view layers: the original bones are then written
+    without tagging, and each depsgraph's evaluated copy directly, so the frame's
+    only pass uses the solved pose without re-copying the object. Depsgraphs not
+    listed (motion paths, a render) are caught by :func:`on_frame_change_post`.
+    ``allb``: the pose bones (this call's); ``free``: :func:`_free_values` if known.
+    """
+    old = inp.rot
+    new = array("f", old)
+    for flat, v in free if free is not None else _free_values(st, inp, res.angles):
+        new[flat] = v  # rounded to float32 here
+    if new == old:
         return
-    ob.pose.bones.foreach_set("rotation_euler", new)
-    ob.update_tag(refresh={"TIME"})  # foreach_set does not tag (SPEC §7); cheapest tag
+    if targets is None:
+        ob.pose.bones.foreach_set("rotation_euler", new)
+        ob.update_tag(refresh={"TIME"})  # cheapest tag that re-syncs every depsgraph
+        return
+    # One bone's array at a time: this write does not tag (the collection's does).
+    for i in st.plan.dof_bones:
+        j = 3 * i
+        if new[j] != old[j] or new[j + 1] != old[j + 1] or new[j + 2] != old[j + 2]:
+            allb[i].path_resolve("rotation_euler", False).foreach_set(new[j:j + 3])
+    n = len(allb)
+    for dg in targets:
+        ev = ob.evaluated_get(dg)
+        if not ev.is_evaluated:
+            continue  # not in that depsgraph yet: it copies the original when it is
+        pose = ev.pose
+        ebones = pose.bones if pose is not None else ()
+        if len(ebones) != n:  # no evaluated pose yet, or an outdated one: let it re-sync
+            ob.update_tag(refresh={"TIME"})
+            return
+        ebones.foreach_set("rotation_euler", new)
+    _WRITTEN.append(ob.name_full)
 
 
 def angles_of(ob):
@@ -529,9 +706,10 @@ _HANDS = {}
 def forget_scene_cache():
     """Forget which objects of each scene are hands (call after adding or removing one)."""
     _HANDS.clear()
+    invalidate()
 
 
-def hand_objects(scene):
+def hand_objects(scene, quiet=False):
     """The hand_rig armature objects of ``scene``.
 
     The scan of ``scene.objects`` is cached (a scene may hold thousands of objects and
@@ -541,6 +719,9 @@ def hand_objects(scene):
     Parameters
     ----------
     scene : bpy.types.Scene
+    quiet : bool
+        Nothing was tagged since the cache was checked (see :func:`_structure`): the
+        object counts are not compared again.
 
     Returns
     -------
@@ -548,8 +729,12 @@ def hand_objects(scene):
         Fetched for this call only.
     """
     objects = scene.objects
-    key = (len(objects), len(bpy.data.armatures))
     hit = _HANDS.get(scene.name_full)
+    if quiet and hit is not None and hit[2] == _GEN[0]:
+        out = [objects.get(name) for name in hit[1]]
+        if None not in out and all(props.KEY_SKELETON in (ob.data or ()) for ob in out):
+            return out
+    key = (len(objects), len(bpy.data.armatures))
     if hit is not None and hit[0] == key:
         out = [objects.get(name) for name in hit[1]]
         if None not in out and all(props.is_hand(ob) for ob in out):
@@ -558,11 +743,37 @@ def hand_objects(scene):
            and props.KEY_SKELETON in ob.data]
     if len(_HANDS) > 64:
         _HANDS.clear()
-    _HANDS[scene.name_full] = (key, [ob.name for ob in out])
+    _HANDS[scene.name_full] = (key, [ob.name for ob in out], _GEN[0])
     return out
 
 
-def solve_all(scene, frame=None):
+#: Generation of the structure checks: :func:`invalidate` makes every rig check again.
+_GEN = [0]
+
+#: ID types whose tagging may change a rig's structure (bones, channels, hand list).
+_STRUCT_TYPES = ("OBJECT", "ARMATURE", "ACTION", "SCENE", "COLLECTION")
+
+
+def invalidate():
+    """Make the next solve of every rig check its bones, channels and the hand list."""
+    _GEN[0] += 1
+
+
+def _quiet(targets):
+    """Whether no ID of :data:`_STRUCT_TYPES` was tagged in ``targets``.
+
+    ``Depsgraph.id_type_updated`` tells it, since each depsgraph's last evaluation. A
+    script's ID-property writes do not tag: those are read on every solve.
+    """
+    if not targets:
+        return False
+    for dg in targets:
+        if any(map(dg.id_type_updated, _STRUCT_TYPES)):
+            return False
+    return True
+
+
+def solve_all(scene, frame=None, targets=None):
     """Solve every live hand of ``scene``; failures are contained per rig.
 
     Parameters
@@ -570,6 +781,9 @@ def solve_all(scene, frame=None):
     scene : bpy.types.Scene
     frame : float, optional
         As for :func:`solve_rig`.
+    targets : list of bpy.types.Depsgraph, optional
+        Only before a frame is evaluated: write untagged, into these depsgraphs'
+        evaluated copies as well (see :func:`_write`). ``None``: tagged writes.
 
     Returns
     -------
@@ -579,14 +793,17 @@ def solve_all(scene, frame=None):
     n = 0
     if _SUSPENDED[0]:
         return n
-    for ob in hand_objects(scene):  # each checked to be a hand in this call
+    quiet = _quiet(targets)
+    if not quiet:
+        invalidate()
+    for ob in hand_objects(scene, quiet):  # each checked to be a hand in this call
         arm = ob.data
         if not props.setting(arm, props.KEY_LIVE):
             continue
         try:
             st = state(ob)
             skeleton, model = _rig_data(arm, st)
-            _solve(ob, arm, st, skeleton, model, frame, True)
+            _solve(ob, arm, st, skeleton, model, frame, True, targets, quiet)
         except HandRigError as exc:
             _flag(ob, str(exc))
             continue
@@ -594,7 +811,8 @@ def solve_all(scene, frame=None):
             log.exception("hand_rig live solve failed for %r", ob.name)
             _flag(ob, f"{ob.name}: internal error: {type(exc).__name__}: {exc}")
             continue
-        _flag(ob, "")
+        if not (quiet and st.error == ""):
+            _flag(ob, "")
         n += 1
     return n
 
@@ -623,9 +841,40 @@ def _contained(func):
 def on_frame_change_pre(*args):
     """Solve at the new frame before it is evaluated (handler)."""
     scene = _scene_of(args)
+    _WRITTEN.clear()
+    _TARGETS.clear()
     if scene is None:
         return
-    solve_all(scene, scene.frame_current + scene.frame_subframe)
+    targets = None
+    if not _RENDERING[0]:
+        # The depsgraphs this frame change will evaluate (one per view layer that has
+        # one); a render's own depsgraph is not among them: renders write tagged.
+        targets = [dg for dg in (vl.depsgraph for vl in scene.view_layers) if dg is not None]
+        _TARGETS.update(dg.as_pointer() for dg in targets)
+    solve_all(scene, scene.frame_current + scene.frame_subframe, targets)
+
+
+@persistent
+@_contained
+def on_frame_change_post(*args):
+    """Re-sync hands written untagged if a depsgraph we did not write was evaluated.
+
+    A frame change of a depsgraph :func:`on_frame_change_pre` did not know of (motion
+    paths, baking tools) evaluated the stale evaluated copy: tagging now makes
+    Blender's second pass of that frame copy the solved originals (handler).
+    """
+    if not _WRITTEN:
+        return
+    depsgraph = args[1] if len(args) > 1 else None
+    if depsgraph is None or depsgraph.as_pointer() not in _TARGETS:
+        scene = _scene_of(args)
+        objects = scene.objects if scene is not None else ()
+        for name in _WRITTEN:
+            ob = objects.get(name) if objects else None
+            if ob is not None:
+                ob.update_tag(refresh={"TIME"})
+    _WRITTEN.clear()
+    _TARGETS.clear()
 
 
 @persistent
@@ -669,6 +918,7 @@ def on_restore(*args):
 def on_render_init(*args):
     """Pause interactive solves while a render runs (handler)."""
     _RENDERING[0] = True
+    invalidate()
 
 
 @persistent
@@ -680,6 +930,7 @@ def on_load_pre(*args):
 
 _HANDLERS = (
     ("frame_change_pre", on_frame_change_pre),
+    ("frame_change_post", on_frame_change_post),
     ("depsgraph_update_post", on_depsgraph_update_post),
     ("undo_post", on_restore),
     ("redo_post", on_restore),
@@ -701,6 +952,7 @@ def _remove_ours(lst, func):
 
 def register_extra():
     """Install the handlers (once, even if registered twice)."""
+    invalidate()
     for name, func in _HANDLERS:
         lst = getattr(bpy.app.handlers, name)
         _remove_ours(lst, func)
