@@ -31,28 +31,52 @@ N_HANDS = 4
 
 
 def _frames_time(scene, frames):
-    """Per ``frame_set``: (CPU seconds of this process, all threads; wall seconds)."""
+    """Per ``frame_set``: (CPU seconds of this process, all threads; wall seconds).
+
+    ``frames``: frame numbers, or (frame, subframe) pairs.
+    """
     c0, w0 = time.process_time(), time.perf_counter()
     for f in frames:
-        scene.frame_set(f)
+        if type(f) is tuple:
+            scene.frame_set(f[0], subframe=f[1])
+        else:
+            scene.frame_set(f)
     return ((time.process_time() - c0) / len(frames),
             (time.perf_counter() - w0) / len(frames))
 
 
 def _median_pair(scene, frames, on, off, repeat):
-    """Interleaved repeats; the least disturbed (minimum) (cpu, wall) of ``on`` and ``off``."""
+    """Interleaved repeats; the least disturbed (minimum) (cpu, wall) of ``on`` and ``off``.
+
+    ``frames``: a list, or a function of the repeat index giving one.
+    """
     t_on, t_off = [], []
-    for _ in range(repeat):
+    for r in range(repeat):
+        fr = frames(r) if callable(frames) else frames
         # One untimed frame after each switch: re-registering the handlers drops the
         # per-rig state (solve plan, caches), which is rebuilt once, not per frame.
         on()
-        scene.frame_set(frames[-1])
-        t_on.append(_frames_time(scene, frames))
+        scene.frame_set(5)
+        t_on.append(_frames_time(scene, fr))
         off()
-        scene.frame_set(frames[-1])
-        t_off.append(_frames_time(scene, frames))
+        scene.frame_set(5)
+        t_off.append(_frames_time(scene, fr))
     on()
     return tuple(np.min(t_on, axis=0)), tuple(np.min(t_off, axis=0))
+
+
+def _first_visits(r, n=100):
+    """``n`` (frame, subframe) pairs over frames 1-5, none shared with another repeat.
+
+    Every one gives the keyed curves new values, so no input repeats and nothing
+    memoised applies: the cost of scrubbing to, or rendering, a frame never seen.
+    """
+    step = 4.0 / n
+    out = []
+    for i in range(n):
+        t = 1.0 + i * step + (r + 1) * step / 64.0
+        out.append((int(t), t - int(t)))
+    return out
 
 
 def _keyed_hand(api, side="R", location=(0.0, 0.0, 0.0)):
@@ -215,13 +239,28 @@ def run(quick=False):
         ratio = c_live / c_baked
         h_in, h_alone = _handler_in_situ(live, scene, frames)
         rows.append({"name": f"rig: frame_set with a {nv // 1000}k-vertex skinned mesh, "
-                             "live / baked", "value": float(ratio), "unit": "x (CPU)",
-                     "target": "<= 1.2", "baseline": f"baked action {c_baked * 1e3:.2f} ms "
-                                                     f"CPU, live {c_live * 1e3:.2f} ms",
+                             "live / baked (playback loop)", "value": float(ratio),
+                     "unit": "x (CPU)", "target": "<= 1.2",
+                     "baseline": f"baked action {c_baked * 1e3:.2f} ms "
+                                 f"CPU, live {c_live * 1e3:.2f} ms",
                      "ok": bool(ratio <= 1.2),
-                     "note": f"rigid skin, Armature modifier; wall ratio {w_live / w_baked:.2f}; "
+                     "note": "frames 1-5 played over and over (memoised curve values and "
+                             "solves apply from the second pass); rigid skin, Armature "
+                             f"modifier; wall ratio {w_live / w_baked:.2f}; "
                              f"handler {h_in * 1e3:.3f} ms wall inside frame_set, "
                              f"{h_alone * 1e3:.3f} ms called alone (warm caches)"})
+        (c_live, w_live), (c_baked, w_baked) = _median_pair(scene, _first_visits, use_live,
+                                                            use_baked, repeat)
+        ratio = c_live / c_baked
+        rows.append({"name": f"rig: frame_set with a {nv // 1000}k-vertex skinned mesh, "
+                             "live / baked (first visits)", "value": float(ratio),
+                     "unit": "x (CPU)", "target": "<= 1.2",
+                     "baseline": f"baked action {c_baked * 1e3:.2f} ms "
+                                 f"CPU, live {c_live * 1e3:.2f} ms",
+                     "ok": bool(ratio <= 1.2),
+                     "note": "100 subframes over frames 1-5, new ones in every repeat: no "
+                             f"input repeats, nothing memoised; wall ratio "
+                             f"{w_live / w_baked:.2f}"})
     finally:
         hand_rig.unregister()
     return rows
