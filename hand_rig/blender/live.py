@@ -109,7 +109,10 @@ def state(ob):
     -------
     RigState
     """
-    key = ob.name_full
+    return _state_of(ob.name_full)
+
+
+def _state_of(key):
     st = _STATE.get(key)
     if st is None:
         if len(_STATE) > 4096:
@@ -166,11 +169,18 @@ def rig_data(ob, st=None):
     return _rig_data(ob.data, st or state(ob))
 
 
+class _NotAHand(HandRigError):
+    """The armature's skeleton text is gone (a script deleted it): no longer a hand."""
+
+
 def _rig_data(arm, st):
     """:func:`rig_data` for an object already known to be a hand (its data ``arm``)."""
     skel_text = arm.get(props.KEY_SKELETON)
     model_text = arm.get(props.KEY_MODEL)
     if skel_text != st.skel_text or model_text != st.model_text:
+        if skel_text is None:
+            raise _NotAHand(f"not a hand_rig armature (no {props.KEY_SKELETON!r})",
+                            where=arm.name)
         for key, text in ((props.KEY_SKELETON, skel_text), (props.KEY_MODEL, model_text)):
             if not isinstance(text, str):
                 raise HandRigError(f"expected the embedded JSON text; got "
@@ -400,7 +410,7 @@ def _gather(ob, st, skeleton, frame, arm=None, quiet=False):
     if arm is None:
         arm = ob.data
     bones, plan, fcl = _structure(ob, st, skeleton, arm, quiet)
-    rot = array("f", bytes(12 * len(bones)))
+    rot = array("f", bytes(12 * len(st.bone_keys)))  # the bones just checked or as checked
     bones.foreach_get("rotation_euler", rot)
     allb = bones[:]
     dbs = [allb[i] for i in plan.dof_bones]
@@ -553,10 +563,11 @@ def solve_rig(ob, frame=None, write=True):
     return _solve(ob, ob.data, state(ob), skeleton, model, frame, write)
 
 
-def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False):
+def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False,
+           name=None):
     """:func:`solve_rig` for a hand whose data and state the caller has fetched.
 
-    ``targets``: see :func:`_write`; ``quiet``: see :func:`_structure`. A quiet
+    ``targets``, ``name``: see :func:`_write`; ``quiet``: see :func:`_structure`. A quiet
     frame solve (the handler's, during playback) reuses the result of identical
     inputs (:func:`_memo_solve`) and the last object-scale warning (scale edits tag).
     """
@@ -575,7 +586,7 @@ def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False
         res = solve_prepared(model, _solver_of(st, model, inp), inp.x, inp.use_limits,
                              inp.strength)
     if write:
-        _write(ob, st, inp, res, targets, allb, free)
+        _write(ob, st, inp, res, targets, allb, free, quiet, name)
     st.result = res
     if not checked:
         st.scale_warn = _scale_warnings(ob)
@@ -624,7 +635,7 @@ def _memo_solve(st, model, inp):
     return hit
 
 
-def _write(ob, st, inp, res, targets, allb, free=None):
+def _write(ob, st, inp, res, targets, allb, free=None, quiet=False, name=None):
     """Write the free DOFs' Euler angles, only if one of them changes.
 
     ``targets`` is ``None`` for a tagged write: the object is tagged and every
@@ -634,7 +645,9 @@ def _write(ob, st, inp, res, targets, allb, free=None):
     without tagging, and each depsgraph's evaluated copy directly, so the frame's
     only pass uses the solved pose without re-copying the object. Depsgraphs not
     listed (motion paths, a render) are caught by :func:`on_frame_change_post`.
-    ``allb``: the pose bones (this call's); ``free``: :func:`_free_values` if known.
+    ``allb``: the pose bones (this call's); ``free``: :func:`_free_values` if known;
+    ``quiet``: nothing tagged (the evaluated pose has the original's bones); ``name``:
+    the object's ``name_full`` if known.
     """
     old = inp.rot
     new = array("f", old)
@@ -654,15 +667,14 @@ def _write(ob, st, inp, res, targets, allb, free=None):
     n = len(allb)
     for dg in targets:
         ev = ob.evaluated_get(dg)
-        if not ev.is_evaluated:
+        if ev == ob:
             continue  # not in that depsgraph yet: it copies the original when it is
         pose = ev.pose
-        ebones = pose.bones if pose is not None else ()
-        if len(ebones) != n:  # no evaluated pose yet, or an outdated one: let it re-sync
-            ob.update_tag(refresh={"TIME"})
+        if pose is None or (not quiet and len(pose.bones) != n):
+            ob.update_tag(refresh={"TIME"})  # no evaluated pose yet, or an outdated one
             return
-        ebones.foreach_set("rotation_euler", new)
-    _WRITTEN.append(ob.name_full)
+        pose.bones.foreach_set("rotation_euler", new)
+    _WRITTEN.append(name or ob.name_full)
 
 
 def angles_of(ob):
@@ -743,8 +755,30 @@ def hand_objects(scene, quiet=False):
            and props.KEY_SKELETON in ob.data]
     if len(_HANDS) > 64:
         _HANDS.clear()
-    _HANDS[scene.name_full] = (key, [ob.name for ob in out], _GEN[0])
+    _HANDS[scene.name_full] = (key, [ob.name for ob in out], _GEN[0],
+                               [ob.name_full for ob in out])
     return out
+
+
+def _hands(scene, quiet):
+    """``(object, armature, name_full)`` of every hand of ``scene`` (this call's).
+
+    ``quiet`` (see :func:`_structure`): the list checked in this generation is
+    fetched by name without checking it again.
+    """
+    if quiet:
+        hit = _HANDS.get(scene.name_full)
+        if hit is not None and hit[2] == _GEN[0]:
+            objects = scene.objects
+            out = []
+            for name, full in zip(hit[1], hit[3]):
+                ob = objects.get(name)
+                if ob is None:
+                    break
+                out.append((ob, ob.data, full))
+            else:
+                return out
+    return [(ob, ob.data, ob.name_full) for ob in hand_objects(scene)]
 
 
 #: Generation of the structure checks: :func:`invalidate` makes every rig check again.
@@ -796,14 +830,16 @@ def solve_all(scene, frame=None, targets=None):
     quiet = _quiet(targets)
     if not quiet:
         invalidate()
-    for ob in hand_objects(scene, quiet):  # each checked to be a hand in this call
-        arm = ob.data
+    for ob, arm, name in _hands(scene, quiet):  # each checked to be a hand
         if not props.setting(arm, props.KEY_LIVE):
             continue
         try:
-            st = state(ob)
+            st = _state_of(name)
             skeleton, model = _rig_data(arm, st)
-            _solve(ob, arm, st, skeleton, model, frame, True, targets, quiet)
+            _solve(ob, arm, st, skeleton, model, frame, True, targets, quiet, name)
+        except _NotAHand:
+            invalidate()  # its skeleton text was deleted: rescan at the next solve
+            continue
         except HandRigError as exc:
             _flag(ob, str(exc))
             continue
@@ -818,8 +854,16 @@ def solve_all(scene, frame=None, targets=None):
 
 
 def _scene_of(args):
-    scene = args[0] if args and isinstance(args[0], bpy.types.Scene) else None
+    # bpy.types.Scene looked up once: each lookup goes through bpy.types' attribute hook
+    # (about 10 us on the cold caches a frame change starts with).
+    scene_type = _SCENE_TYPE[0]
+    if scene_type is None:
+        scene_type = _SCENE_TYPE[0] = bpy.types.Scene
+    scene = args[0] if args and isinstance(args[0], scene_type) else None
     return scene or bpy.context.scene
+
+
+_SCENE_TYPE = [None]
 
 
 def _contained(func):
@@ -849,7 +893,7 @@ def on_frame_change_pre(*args):
     if not _RENDERING[0]:
         # The depsgraphs this frame change will evaluate (one per view layer that has
         # one); a render's own depsgraph is not among them: renders write tagged.
-        targets = [dg for dg in (vl.depsgraph for vl in scene.view_layers) if dg is not None]
+        targets = [dg for dg in (vl.depsgraph for vl in scene.view_layers[:]) if dg is not None]
         _TARGETS.update(dg.as_pointer() for dg in targets)
     solve_all(scene, scene.frame_current + scene.frame_subframe, targets)
 
