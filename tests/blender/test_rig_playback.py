@@ -201,3 +201,15 @@ def test_live_off_and_edit_mode_during_playback(keyed, scene):
     scene.frame_set(3)
     assert ob.get("hand_rig_error", "") == ""
     _assert_follows(ob)
+
+
+def test_deleting_the_skeleton_text_makes_it_a_plain_armature(keyed, scene):
+    from hand_rig.blender import live
+
+    ob = keyed
+    del ob.data["hand_rig_skeleton"]  # a script, untagged, during playback
+    scene.frame_set(3)
+    assert ob.get("hand_rig_error", "") == ""  # not flagged: no longer a hand
+    assert live.hand_objects(scene) == []
+    scene.frame_set(4)
+    assert live.hand_objects(scene) == []
