@@ -76,7 +76,8 @@ class RigState:
 
     __slots__ = ("result", "error", "warnings", "model_text", "model", "skel_text",
                  "skeleton", "signs", "bone_keys", "pidx", "plan_key", "plan", "checked",
-                 "memo", "solved", "scale_warn", "solver")
+                 "memo", "solved", "scale_warn", "solver",
+                 "shared")
 
     def __init__(self):
         self.result = None
@@ -93,9 +94,10 @@ class RigState:
         self.plan = None
         self.checked = -1  # the _GEN[0] at which bones and plan were last checked
         self.memo = None  # (_GEN[0], plan, {frame: animated input values})
-        self.solved = None  # (model, {inputs: PostureResult}), frame solves only
+        self.solved = None  # (model, plan, signs, {inputs: (result, free values)})
         self.scale_warn = ()
         self.solver = None  # (model, pin indices, strength, PinnedSolver)
+        self.shared = None  # (_GEN[0], object in several scenes)
 
 
 def state(ob):
@@ -232,7 +234,7 @@ class _Plan:
     """
 
     __slots__ = ("rows", "dof_bones", "fc_check", "keyed", "t_static", "t_anim", "p_keyed",
-                 "p_static", "p_anim", "kflat", "rot_anim")
+                 "p_static", "p_anim", "kflat", "rot_anim", "animated")
 
 
 def _plan(ob, st, skeleton, fcurves, pin_keyed):
@@ -254,9 +256,11 @@ def _plan(ob, st, skeleton, fcurves, pin_keyed):
     found, check = {}, []
     for i, fc in enumerate(fcurves or ()):
         hit = paths.get((fc.data_path, fc.array_index))
-        if hit is not None and not fc.mute:
-            found[hit] = i
-            check.append((i, fc.data_path, fc.array_index))
+        if hit is not None:
+            mute = fc.mute
+            if not mute:
+                found[hit] = i
+            check.append((i, fc.data_path, fc.array_index, mute))
     plan = _Plan()
     dof_links = sorted({LINKS_INDEX[s.link] for s in DOF_SLOTS})
     slot_of_link = {link: j for j, link in enumerate(dof_links)}
@@ -288,6 +292,7 @@ def _plan(ob, st, skeleton, fcurves, pin_keyed):
     plan.rows = rows
     plan.kflat = [(r[0], r[1], r[8]) for r in rows]
     plan.fc_check = check
+    plan.animated = bool(found)
     plan.keyed = frozenset(keyed)
     st.plan_key, st.plan = key, plan
     return plan
@@ -355,9 +360,10 @@ def _structure(ob, st, skeleton, arm, quiet):
     # One slice fetches every curve (and below every bone) in a single call: indexing
     # the collections one item at a time costs several times more per item.
     fcl = fcurves[:] if plan.fc_check else None
-    for i, path, index in plan.fc_check:
+    for i, path, index, mute in plan.fc_check:
         fc = fcl[i]
-        if fc.data_path != path or fc.array_index != index:  # channels were reordered
+        if fc.data_path != path or fc.array_index != index or fc.mute != mute:
+            # Channels were reordered, renamed, muted or unmuted.
             st.plan_key = None
             plan = _plan(ob, st, skeleton, fcurves, pin_keyed)
             fcl = fcurves[:] if plan.fc_check else None
@@ -378,16 +384,29 @@ def _fcurve_list(ob):
 _NO_ANIMATION = ((), (), (), ())
 
 
-def _animated(ob, st, plan, fcl, frame):
+def _evaluate(plan, fcl, frame):
+    return (tuple(fcl[r[1]].evaluate(frame) for r in plan.t_anim),
+            tuple(fcl[r[1]].evaluate(frame) for r in plan.p_keyed),
+            tuple(fcl[r[1]].evaluate(frame) for r in plan.p_anim),
+            tuple(fcl[r[0]].evaluate(frame) for r in plan.rot_anim))
+
+
+def _animated(ob, st, plan, fcl, frame, quiet):
     """Animated inputs at ``frame``, in plan order.
 
     Four tuples: torques, keyed angles, pin flags, other animated rotations.
-    Memoised per frame until the next :func:`invalidate` (any tag of an action or
-    object invalidates; keyframe edits tag their action), so a playback loop
-    evaluates each F-curve once per frame, not once per pass.
+    On quiet frames (the handler's, see :func:`_structure`) they are memoised per
+    frame until the next :func:`invalidate` (any tag of an action or object
+    invalidates; keyframe edits tag their action), so a playback loop evaluates each
+    F-curve once per frame, not once per pass. Other callers (the API, a bake)
+    evaluate the curves every time.
     """
-    if not plan.fc_check:
+    if not plan.animated:
         return _NO_ANIMATION
+    if not quiet:
+        if fcl is None:
+            fcl = _fcurve_list(ob)
+        return _evaluate(plan, fcl, frame)
     memo = st.memo
     if memo is None or memo[0] != _GEN[0] or memo[1] is not plan:
         memo = st.memo = (_GEN[0], plan, {})
@@ -395,10 +414,7 @@ def _animated(ob, st, plan, fcl, frame):
     if vals is None:
         if fcl is None:
             fcl = _fcurve_list(ob)
-        vals = (tuple(fcl[r[1]].evaluate(frame) for r in plan.t_anim),
-                tuple(fcl[r[1]].evaluate(frame) for r in plan.p_keyed),
-                tuple(fcl[r[1]].evaluate(frame) for r in plan.p_anim),
-                tuple(fcl[r[0]].evaluate(frame) for r in plan.rot_anim))
+        vals = _evaluate(plan, fcl, frame)
         if len(memo[2]) >= 4096:
             memo[2].clear()
         memo[2][frame] = vals
@@ -417,7 +433,7 @@ def _gather(ob, st, skeleton, frame, arm=None, quiet=False):
     torques = [0.0] * _N
     pin_k, pin_v = [], []
     if frame is not None:
-        tv, kv, av, rv = _animated(ob, st, plan, fcl, frame)
+        tv, kv, av, rv = _animated(ob, st, plan, fcl, frame, quiet)
         for r, v in zip(plan.rot_anim, rv):
             rot[r[1]] = v  # the pose at this frame, where a pin flag gives it
     try:
@@ -523,6 +539,10 @@ LINKS_INDEX = {link.name: i for i, link in enumerate(LINKS)}
 def _check_object(ob):
     if ob.mode == "EDIT":
         raise HandRigError("in Edit Mode: live solve paused until you leave it", where=ob.name)
+    if ob.library is not None:
+        raise HandRigError("linked from a library, so its pose cannot be written; make a "
+                           "library override (Object > Library Override > Make) to pose it",
+                           where=ob.name_full)
 
 
 def _scale_warnings(ob):
@@ -586,6 +606,10 @@ def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False
         res = solve_prepared(model, _solver_of(st, model, inp), inp.x, inp.use_limits,
                              inp.strength)
     if write:
+        if targets is not None and (not st.plan.animated or _shared(ob, st)):
+            # Untagged writes need the frame's pass to re-evaluate this pose (it does when
+            # bones are animated) and only this scene's depsgraphs to show it.
+            targets = None
         _write(ob, st, inp, res, targets, allb, free, quiet, name)
     st.result = res
     if not checked:
@@ -593,6 +617,17 @@ def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False
     warn = st.scale_warn
     st.warnings = tuple(res.warnings) + warn if (res.warnings or warn) else ()
     return res
+
+
+def _shared(ob, st):
+    """Whether the hand's object is in more than one scene.
+
+    Checked once per generation: linking it into another scene tags.
+    """
+    hit = st.shared
+    if hit is None or hit[0] != _GEN[0]:
+        hit = st.shared = (_GEN[0], len(ob.users_scene) > 1)
+    return hit[1]
 
 
 def _solver_of(st, model, inp):
@@ -614,24 +649,28 @@ def _free_values(st, inp, angles_deg):
 
 
 def _memo_solve(st, model, inp):
-    """The solve of ``inp`` and its free values, memoised per model on exact inputs.
+    """The solve of ``inp`` and its free values, memoised on exact inputs.
+
+    Per model, read plan (bone indices) and skeleton side (signs).
 
     A playback loop revisits the same inputs every pass; the solve is a pure function
     of them, so a hit returns the same result (its angles made read-only).
     """
     memo = st.solved
-    if memo is None or memo[0] is not model:
-        memo = st.solved = (model, {})
+    if memo is None or memo[0] is not model or memo[1] is not st.plan or \
+            memo[2] is not st.signs:
+        # The free values hold the plan's bone indices and the side's signs.
+        memo = st.solved = (model, st.plan, st.signs, {})
     key = (inp.pin_k, tuple(inp.x), inp.use_limits, inp.strength)
-    hit = memo[1].get(key)
+    hit = memo[3].get(key)
     if hit is None:
         res = solve_prepared(model, _solver_of(st, model, inp), inp.x, inp.use_limits,
                              inp.strength)
         res.angles.flags.writeable = False
         hit = (res, _free_values(st, inp, res.angles))
-        if len(memo[1]) >= 4096:
-            memo[1].clear()
-        memo[1][key] = hit
+        if len(memo[3]) >= 4096:
+            memo[3].clear()
+        memo[3][key] = hit
     return hit
 
 
@@ -657,7 +696,9 @@ def _write(ob, st, inp, res, targets, allb, free=None, quiet=False, name=None):
         return
     if targets is None:
         ob.pose.bones.foreach_set("rotation_euler", new)
-        ob.update_tag(refresh={"TIME"})  # cheapest tag that re-syncs every depsgraph
+        # A plain tag: a TIME tag re-syncs the rotations but does not re-evaluate the
+        # pose of a hand without bone animation.
+        ob.update_tag()
         return
     # One bone's array at a time: this write does not tag (the collection's does).
     for i in st.plan.dof_bones:
@@ -671,7 +712,7 @@ def _write(ob, st, inp, res, targets, allb, free=None, quiet=False, name=None):
             continue  # not in that depsgraph yet: it copies the original when it is
         pose = ev.pose
         if pose is None or (not quiet and len(pose.bones) != n):
-            ob.update_tag(refresh={"TIME"})  # no evaluated pose yet, or an outdated one
+            ob.update_tag()  # no evaluated pose yet, or an outdated one: re-sync
             return
         pose.bones.foreach_set("rotation_euler", new)
     _WRITTEN.append(name or ob.name_full)
@@ -743,20 +784,22 @@ def hand_objects(scene, quiet=False):
     objects = scene.objects
     hit = _HANDS.get(scene.name_full)
     if quiet and hit is not None and hit[2] == _GEN[0]:
-        out = [objects.get(name) for name in hit[1]]
-        if None not in out and all(props.KEY_SKELETON in (ob.data or ()) for ob in out):
-            return out
+        return [ob for ob, _arm, _name in _hands(scene, True)]
     key = (len(objects), len(bpy.data.armatures))
     if hit is not None and hit[0] == key:
         out = [objects.get(name) for name in hit[1]]
-        if None not in out and all(props.is_hand(ob) for ob in out):
+        # (A local and a linked object may share a name: name_full tells them apart.)
+        if None not in out and all(props.is_hand(ob) and ob.name_full == full
+                                   for ob, full in zip(out, hit[3])):
             return out
     out = [ob for ob in objects if ob.type == "ARMATURE" and ob.data is not None
            and props.KEY_SKELETON in ob.data]
     if len(_HANDS) > 64:
         _HANDS.clear()
     _HANDS[scene.name_full] = (key, [ob.name for ob in out], _GEN[0],
-                               [ob.name_full for ob in out])
+                               [ob.name_full for ob in out],
+                               [(ob.name, ob.library.filepath if ob.library else None)
+                                for ob in out])
     return out
 
 
@@ -769,10 +812,10 @@ def _hands(scene, quiet):
     if quiet:
         hit = _HANDS.get(scene.name_full)
         if hit is not None and hit[2] == _GEN[0]:
-            objects = scene.objects
+            objects = bpy.data.objects  # looked up by (name, library): names may repeat
             out = []
-            for name, full in zip(hit[1], hit[3]):
-                ob = objects.get(name)
+            for key, full in zip(hit[4], hit[3]):
+                ob = objects.get(key)
                 if ob is None:
                     break
                 out.append((ob, ob.data, full))
@@ -916,7 +959,7 @@ def on_frame_change_post(*args):
         for name in _WRITTEN:
             ob = objects.get(name) if objects else None
             if ob is not None:
-                ob.update_tag(refresh={"TIME"})
+                ob.update_tag()
     _WRITTEN.clear()
     _TARGETS.clear()
 

@@ -45,6 +45,42 @@ def _assert_follows(ob, torques=None, pinned=PAPER_PINNED, strength=1.0):
     return got
 
 
+def _assert_evaluated_current(ob, skin=None):
+    """The evaluated pose matrices (and skin) equal a full re-evaluation of the originals."""
+    from hand_rig.blender import live
+
+    def snap():
+        dg = bpy.context.view_layer.depsgraph
+        ev = ob.evaluated_get(dg)
+        mats = np.array([np.array(pb.matrix) for pb in ev.pose.bones])
+        co = None
+        if skin is not None:
+            me = skin.evaluated_get(dg).data
+            co = np.array([v.co[:] for v in me.vertices])
+        return mats, co
+
+    before = snap()
+    with live.suspended():
+        ob.update_tag()
+        bpy.context.view_layer.update()
+    after = snap()
+    np.testing.assert_allclose(before[0], after[0], atol=1e-6)
+    if skin is not None:
+        np.testing.assert_allclose(before[1], after[1], atol=1e-6)
+
+
+def _tip_skin(scene, ob):
+    """A vertex at each bone's tail, weighted to that bone (Armature modifier)."""
+    me = bpy.data.meshes.new("tips")
+    me.from_pydata([tuple(b.tail_local) for b in ob.data.bones], [], [])
+    skin = bpy.data.objects.new("tips", me)
+    scene.collection.objects.link(skin)
+    for i, b in enumerate(ob.data.bones):
+        skin.vertex_groups.new(name=b.name).add([i], 1.0, "REPLACE")
+    skin.modifiers.new("Armature", "ARMATURE").object = ob
+    return skin
+
+
 @pytest.fixture
 def keyed(scene, api):
     ob = api.add_hand()
@@ -213,3 +249,152 @@ def test_deleting_the_skeleton_text_makes_it_a_plain_armature(keyed, scene):
     assert live.hand_objects(scene) == []
     scene.frame_set(4)
     assert live.hand_objects(scene) == []
+
+
+@pytest.mark.parametrize("animated", [False, True])
+def test_script_torque_reaches_the_pose_and_skin(scene, api, animated):
+    """A hand with or without bone animation: a torque a script sets is solved at the next
+    frame, and the evaluated pose and skin are those of the solved pose."""
+    ob = api.add_hand()
+    skin = _tip_skin(scene, ob)
+    if animated:
+        key_paper_experiment(api, ob)
+    _play(scene, (1, 2, 3, 4))
+    pinned = PAPER_PINNED if animated else []
+    ob.pose.bones["index.proximal.R"]["torque_flex"] = 80.0
+    for f in (5, 6):
+        scene.frame_set(f)
+        _assert_follows(ob, torques={"index.mcp.flex": 80.0}, pinned=pinned)
+        _assert_evaluated_current(ob, skin)
+    # An interactive edit (a slider tags the object): solved in depsgraph_update_post,
+    # and Blender's extra pass re-evaluates the pose and the skin.
+    ob.pose.bones["index.proximal.R"]["torque_flex"] = 20.0
+    ob.update_tag()
+    bpy.context.view_layer.update()
+    _assert_follows(ob, torques={"index.mcp.flex": 20.0}, pinned=pinned)
+    _assert_evaluated_current(ob, skin)
+
+
+def test_edited_keys_reach_the_api_and_bake(keyed, scene, api):
+    """The API and a bake evaluate the curves themselves (no memo from the handler)."""
+    from hand_rig.blender import anim
+
+    ob = keyed
+    path = 'pose.bones["middle.proximal.R"].rotation_euler'
+    fc = next(c for c in anim.fcurves_of(ob) if c.data_path == path and c.array_index == 0)
+    for kp in fc.keyframe_points:
+        kp.co[1] *= 0.3
+        kp.handle_left[1] *= 0.3
+        kp.handle_right[1] *= 0.3
+    k = DOF_NAMES.index("middle.mcp.flex")
+    want = np.degrees(fc.evaluate(4.0))
+    res = api.solve_now(ob, frame=4)
+    assert res.angles[k] == pytest.approx(want, abs=1e-4)
+    api.bake(ob, 1, 5)
+    scene.frame_set(4)
+    _assert_follows(ob)
+    assert _assert_follows(ob)[k] == pytest.approx(want, abs=1e-4)
+
+
+def test_renamed_bones_and_other_side_do_not_reuse_solves(scene, api):
+    """Memoised solves carry bone indices and the side's signs: a new bone order or a
+    hand of the other side under the same name is solved anew."""
+    ob = api.add_hand("R", name="Hand")
+    key_paper_experiment(api, ob)
+    api.set_torque(ob, {"ring.mcp.abd": 40.0})
+    _play(scene)
+    bones = ob.data.bones
+    bones["index.proximal.R"].name = "tmp"
+    bones["ring.proximal.R"].name = "index.proximal.R"
+    bones["tmp"].name = "ring.proximal.R"
+    for f in (3, 2, 4):  # the torque is on the bone now called index.proximal.R
+        scene.frame_set(f)
+        _assert_follows(ob, torques={"index.mcp.abd": 40.0})
+    arm = ob.data
+    bpy.data.objects.remove(ob)
+    bpy.data.armatures.remove(arm)
+    ob = api.add_hand("L", name="Hand")
+    key_paper_experiment(api, ob)
+    api.set_torque(ob, {"ring.mcp.abd": 40.0})
+    for f in (1, 2, 3, 4, 5, 2, 4):
+        scene.frame_set(f)
+        _assert_follows(ob, torques={"ring.mcp.abd": 40.0})
+
+
+def test_muted_channel_is_seen_during_playback(keyed, scene):
+    from hand_rig.blender import anim
+
+    ob = keyed
+    bone = 'pose.bones["middle.proximal.R"]'
+    curves = [c for c in anim.fcurves_of(ob) if c.data_path in (
+        f"{bone}.rotation_euler", f'{bone}["pin_flex"]') and c.array_index == 0]
+    assert len(curves) == 2  # the keyed angle and the keyed pin flag (api.pin keys both)
+    for fc in curves:
+        fc.mute = True  # neither animated any more: the DOF is free once unpinned
+    ob.pose.bones["middle.proximal.R"]["pin_flex"] = False
+    pinned = [n for n in PAPER_PINNED if n != "middle.mcp.flex"]
+    k = DOF_NAMES.index("middle.mcp.flex")
+    for f in (4, 2):
+        scene.frame_set(f)
+        got = _assert_follows(ob, pinned=pinned)
+    assert got[k] < 50  # solved, no longer the keyed 60-85 degrees
+    for fc in curves:
+        fc.mute = False
+    for f in (3, 5):
+        scene.frame_set(f)
+        _assert_follows(ob)
+
+
+def test_a_second_scene_sharing_the_hand(keyed, scene):
+    ob = keyed
+    other = bpy.data.scenes.new("Other")
+    other.collection.objects.link(ob)
+    layer = other.view_layers[0]
+    for f in (1, 2, 3):
+        other.frame_set(f)
+    for f in (4, 5, 2):
+        scene.frame_set(f)
+    other.frame_set(3)
+    skel, model = _rig(ob)
+
+    def other_follows():
+        # The other scene's evaluated pose is solved for its own frame's keyed values.
+        # (The originals' keyed channels hold the active scene's frame: Blender flushes
+        # animation back from the active depsgraph only.)
+        ev = ob.evaluated_get(layer.depsgraph)
+        got = bone_angles(ev, skel, ev.pose.bones)
+        want = expected_angles(model, got, PAPER_PINNED)
+        np.testing.assert_allclose(got, as_stored(want), atol=1e-6, rtol=0)
+        return got
+
+    other_follows()
+    scene.frame_set(5)
+    other.frame_set(4)  # each scene is solved at its own frame change
+    other_follows()
+    scene.frame_set(2)
+    other.frame_set(2)  # the same frame: the originals are solved already
+    other_follows()
+    scene.frame_set(2)
+    _assert_follows(ob)
+
+
+def test_linked_library_hand_is_flagged(scene, api, tmp_path):
+    from rig_helpers import reset
+
+    lib = tmp_path / "lib.blend"
+    ob = api.add_hand("R", name="Linked")
+    key_paper_experiment(api, ob)
+    bpy.ops.wm.save_as_mainfile(filepath=str(lib))
+    reset(bpy)
+    local = api.add_hand("R", name="Linked")  # the same name, local
+    key_paper_experiment(api, local)
+    with bpy.data.libraries.load(str(lib), link=True) as (_src, dst):
+        dst.objects = ["Linked"]
+    linked = dst.objects[0]
+    scene = bpy.context.scene
+    scene.collection.objects.link(linked)
+    _play(scene)
+    assert "linked from a library, so its pose cannot be written; make a library " \
+        "override" in linked.get("hand_rig_error", "")
+    assert local.get("hand_rig_error", "") == ""
+    _assert_follows(local)
