@@ -234,33 +234,27 @@ def run(quick=False):
             _assign(ad, baked)
             live.unregister_extra()
 
-        (c_live, w_live), (c_baked, w_baked) = _median_pair(scene, frames, use_live,
-                                                            use_baked, repeat)
-        ratio = c_live / c_baked
+        def skinned_row(which, frame_list, note):
+            (c_live, w_live), (c_baked, w_baked) = _median_pair(scene, frame_list, use_live,
+                                                                use_baked, repeat)
+            ratio = c_live / c_baked
+            rows.append({"name": f"rig: frame_set with a {nv // 1000}k-vertex skinned mesh, "
+                                 f"live / baked ({which})", "value": float(ratio),
+                         "unit": "x (CPU)", "target": "<= 1.2",
+                         "baseline": f"baked action {c_baked * 1e3:.2f} ms "
+                                     f"CPU, live {c_live * 1e3:.2f} ms",
+                         "ok": bool(ratio <= 1.2),
+                         "note": f"{note}; wall ratio {w_live / w_baked:.2f}"})
+
+        skinned_row("playback loop", frames,
+                    "frames 1-5 played over and over (memoised curve values and solves "
+                    "apply from the second pass); rigid skin, Armature modifier")
         h_in, h_alone = _handler_in_situ(live, scene, frames)
-        rows.append({"name": f"rig: frame_set with a {nv // 1000}k-vertex skinned mesh, "
-                             "live / baked (playback loop)", "value": float(ratio),
-                     "unit": "x (CPU)", "target": "<= 1.2",
-                     "baseline": f"baked action {c_baked * 1e3:.2f} ms "
-                                 f"CPU, live {c_live * 1e3:.2f} ms",
-                     "ok": bool(ratio <= 1.2),
-                     "note": "frames 1-5 played over and over (memoised curve values and "
-                             "solves apply from the second pass); rigid skin, Armature "
-                             f"modifier; wall ratio {w_live / w_baked:.2f}; "
-                             f"handler {h_in * 1e3:.3f} ms wall inside frame_set, "
-                             f"{h_alone * 1e3:.3f} ms called alone (warm caches)"})
-        (c_live, w_live), (c_baked, w_baked) = _median_pair(scene, _first_visits, use_live,
-                                                            use_baked, repeat)
-        ratio = c_live / c_baked
-        rows.append({"name": f"rig: frame_set with a {nv // 1000}k-vertex skinned mesh, "
-                             "live / baked (first visits)", "value": float(ratio),
-                     "unit": "x (CPU)", "target": "<= 1.2",
-                     "baseline": f"baked action {c_baked * 1e3:.2f} ms "
-                                 f"CPU, live {c_live * 1e3:.2f} ms",
-                     "ok": bool(ratio <= 1.2),
-                     "note": "100 subframes over frames 1-5, new ones in every repeat: no "
-                             f"input repeats, nothing memoised; wall ratio "
-                             f"{w_live / w_baked:.2f}"})
+        rows[-1]["note"] += (f"; handler {h_in * 1e3:.3f} ms wall inside frame_set, "
+                             f"{h_alone * 1e3:.3f} ms called alone (warm caches)")
+        skinned_row("first visits", _first_visits,
+                    "100 subframes over frames 1-5, new ones in every repeat: no input "
+                    "repeats, nothing memoised")
     finally:
         hand_rig.unregister()
     return rows
