@@ -27,8 +27,8 @@ from .core.skeleton import DOF_NAMES
 
 log = logging.getLogger(__name__)
 
-__all__ = ["add_hand", "angles", "apply_preset", "bake", "dof_channels", "pin", "set_torque",
-           "solve_now", "status", "unpin"]
+__all__ = ["add_hand", "angles", "apply_preset", "bake", "dof_channels", "pin", "refresh",
+           "set_torque", "solve_now", "status", "unpin"]
 
 _DOF_INDEX = {n: i for i, n in enumerate(DOF_NAMES)}
 
@@ -286,6 +286,19 @@ def angles(ob):
     return dict(zip(DOF_NAMES, live.angles_of(ob).tolist()))
 
 
+def refresh():
+    """Make the live solve check every hand's bones, channels and the hand list again.
+
+    During playback these checks run only after Blender tags an object, armature,
+    action, scene or collection. A tag made inside a frame-change handler is consumed
+    within that frame change, so a handler of yours that renames bones, switches a
+    hand's action or edits its channels should call this afterwards.
+    """
+    from .blender import live
+
+    live.invalidate()
+
+
 def status(ob):
     """The live solve's last message for a rig ("" when fine).
 
@@ -331,6 +344,10 @@ def bake(ob, frame_start=None, frame_end=None, *, step=1, live_off=True, report=
 
     bpy = _bpy()
     skeleton, _ = _hand(ob)
+    if ob.library is not None:
+        raise HandRigError("linked from a library: its action cannot be keyed; make a "
+                           "library override (Object > Library Override > Make) to bake it",
+                           where=ob.name_full)
     scene = bpy.context.scene
     fs = scene.frame_start if frame_start is None else frame_start
     fe = scene.frame_end if frame_end is None else frame_end

@@ -97,7 +97,7 @@ class RigState:
         self.solved = None  # (model, plan, signs, {inputs: (result, free values)})
         self.scale_warn = ()
         self.solver = None  # (model, pin indices, strength, PinnedSolver)
-        self.shared = None  # (_GEN[0], object in several scenes)
+        self.shared = None  # (_GEN[0], another scene may show it)
 
 
 def state(ob):
@@ -234,7 +234,13 @@ class _Plan:
     """
 
     __slots__ = ("rows", "dof_bones", "fc_check", "keyed", "t_static", "t_anim", "p_keyed",
-                 "p_static", "p_anim", "kflat", "rot_anim", "animated")
+                 "p_static", "p_anim", "kflat", "rot_anim", "animated", "pose_animated")
+
+
+#: Pose-bone channels whose animation makes a frame change re-evaluate the pose (custom
+#: properties such as the torques do not).
+_TRANSFORMS = ('"].location', '"].rotation_euler', '"].rotation_quaternion',
+               '"].rotation_axis_angle', '"].scale')
 
 
 def _plan(ob, st, skeleton, fcurves, pin_keyed):
@@ -254,8 +260,13 @@ def _plan(ob, st, skeleton, fcurves, pin_keyed):
         paths[(f'pose.bones["{b}"]["{s.torque_key}"]', 0)] = ("torque", s.k)
         paths[(f'pose.bones["{b}"]["{s.pin_key}"]', 0)] = ("pin", s.k)
     found, check = {}, []
+    pose_animated = False
     for i, fc in enumerate(fcurves or ()):
-        hit = paths.get((fc.data_path, fc.array_index))
+        path = fc.data_path
+        hit = paths.get((path, fc.array_index))
+        if not pose_animated and not fc.mute and path.startswith("pose.bones[") and \
+                path.endswith(_TRANSFORMS):
+            pose_animated = True
         if hit is not None:
             mute = fc.mute
             if not mute:
@@ -293,6 +304,7 @@ def _plan(ob, st, skeleton, fcurves, pin_keyed):
     plan.kflat = [(r[0], r[1], r[8]) for r in rows]
     plan.fc_check = check
     plan.animated = bool(found)
+    plan.pose_animated = pose_animated
     plan.keyed = frozenset(keyed)
     st.plan_key, st.plan = key, plan
     return plan
@@ -372,13 +384,21 @@ def _structure(ob, st, skeleton, arm, quiet):
     return bones, plan, fcl
 
 
-def _fcurve_list(ob):
+def _fcurve_list(ob, st=None):
+    """The F-curves of the plan (``st``: also check they are the planned action's)."""
     fcurves = anim.fcurves_of(ob)
-    if fcurves is None:  # unreachable while quiet: removing an action tags
+    if st is not None and (fcurves is None or len(fcurves) != st.plan_key[2] or
+                           ob.animation_data.action.as_pointer() != st.plan_key[1]):
+        raise _Stale  # another handler changed the action within a frame change
+    if fcurves is None:  # unreachable: removing an action tags
         invalidate()
         raise HandRigError("its action changed while the frame was solved; it is solved "
                            "again at the next update", where=ob.name)
     return fcurves[:]
+
+
+class _Stale(Exception):
+    """A quiet frame found the rig changed without a tag: solve it with every check."""
 
 
 _NO_ANIMATION = ((), (), (), ())
@@ -413,7 +433,7 @@ def _animated(ob, st, plan, fcl, frame, quiet):
     vals = memo[2].get(frame)
     if vals is None:
         if fcl is None:
-            fcl = _fcurve_list(ob)
+            fcl = _fcurve_list(ob, st)
         vals = _evaluate(plan, fcl, frame)
         if len(memo[2]) >= 4096:
             memo[2].clear()
@@ -536,10 +556,10 @@ def read_inputs(ob, frame=None):
 LINKS_INDEX = {link.name: i for i, link in enumerate(LINKS)}
 
 
-def _check_object(ob):
+def _check_object(ob, write=True):
     if ob.mode == "EDIT":
         raise HandRigError("in Edit Mode: live solve paused until you leave it", where=ob.name)
-    if ob.library is not None:
+    if write and ob.library is not None:
         raise HandRigError("linked from a library, so its pose cannot be written; make a "
                            "library override (Object > Library Override > Make) to pose it",
                            where=ob.name_full)
@@ -593,7 +613,7 @@ def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False
     """
     checked = quiet and st.checked == _GEN[0]
     if not checked:
-        _check_object(ob)  # entering Edit Mode tags the object: not quiet then
+        _check_object(ob, write)  # entering Edit Mode tags the object: not quiet then
     inp, allb = _gather(ob, st, skeleton, frame, arm, quiet)
     free = None
     if not math.isfinite(sum(inp.x)):  # a pinned angle is not: the full entry names it
@@ -606,9 +626,9 @@ def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False
         res = solve_prepared(model, _solver_of(st, model, inp), inp.x, inp.use_limits,
                              inp.strength)
     if write:
-        if targets is not None and (not st.plan.animated or _shared(ob, st)):
-            # Untagged writes need the frame's pass to re-evaluate this pose (it does when
-            # bones are animated) and only this scene's depsgraphs to show it.
+        if targets is not None and (not st.plan.pose_animated or _shared(ob, st)):
+            # Untagged writes need the frame's pass to re-evaluate this pose (it does when a
+            # bone transform is animated) and only this scene's depsgraphs to show it.
             targets = None
         _write(ob, st, inp, res, targets, allb, free, quiet, name)
     st.result = res
@@ -620,13 +640,16 @@ def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False
 
 
 def _shared(ob, st):
-    """Whether the hand's object is in more than one scene.
+    """Whether another scene may show this hand (then its writes are tagged).
 
-    Checked once per generation: linking it into another scene tags.
+    Another scene can show it by linking the object, instancing one of its collections
+    or using this scene as its background set; rather than follow each of those, any
+    second scene in the file counts. Checked once per generation (adding a scene and
+    linking, instancing or setting a background set all tag).
     """
     hit = st.shared
     if hit is None or hit[0] != _GEN[0]:
-        hit = st.shared = (_GEN[0], len(ob.users_scene) > 1)
+        hit = st.shared = (_GEN[0], len(bpy.data.scenes) > 1)
     return hit[1]
 
 
@@ -879,7 +902,16 @@ def solve_all(scene, frame=None, targets=None):
         try:
             st = _state_of(name)
             skeleton, model = _rig_data(arm, st)
-            _solve(ob, arm, st, skeleton, model, frame, True, targets, quiet, name)
+            try:
+                _solve(ob, arm, st, skeleton, model, frame, True, targets, quiet, name)
+            except (_Stale, IndexError):
+                if not quiet:
+                    raise
+                # Changed within a frame change by another handler (its tag was consumed
+                # there): check everything again.
+                invalidate()
+                quiet = False
+                _solve(ob, arm, st, skeleton, model, frame, True, targets, False, name)
         except _NotAHand:
             invalidate()  # its skeleton text was deleted: rescan at the next solve
             continue

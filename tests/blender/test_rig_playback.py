@@ -90,12 +90,31 @@ def keyed(scene, api):
 
 
 def test_frame_change_writes_without_tagging(keyed, scene):
-    """The solved pose reaches the frame's only pass, and nothing is left tagged."""
+    """The solved pose reaches the frame's only pass without a tag, and nothing is left."""
     ob = keyed
-    scene.frame_set(3)
-    _assert_follows(ob)
-    dg = bpy.context.view_layer.depsgraph
-    assert not any(dg.id_type_updated(t) for t in ("OBJECT", "ARMATURE", "ACTION"))
+    seen = []
+
+    def post(scene, depsgraph):
+        # A tag makes the evaluation copy the object and its armature again: the armature
+        # ID would then be among the updates (the animated object always is).
+        seen.append(any(isinstance(u.id, bpy.types.Armature) for u in depsgraph.updates))
+
+    bpy.app.handlers.frame_change_post.append(post)
+    try:
+        for f in (3, 4, 2):
+            scene.frame_set(f)
+            _assert_follows(ob)
+    finally:
+        bpy.app.handlers.frame_change_post.remove(post)
+    assert seen == [False, False, False]
+    # The same spy sees a tagged write (so it could fail): a script's update_tag.
+    bpy.app.handlers.frame_change_post.append(post)
+    try:
+        ob.update_tag()
+        scene.frame_set(5)
+    finally:
+        bpy.app.handlers.frame_change_post.remove(post)
+    assert seen[-1] is True
     calls = []
 
     def spy(scene, depsgraph):
@@ -251,21 +270,51 @@ def test_deleting_the_skeleton_text_makes_it_a_plain_armature(keyed, scene):
     assert live.hand_objects(scene) == []
 
 
-@pytest.mark.parametrize("animated", [False, True])
-def test_script_torque_reaches_the_pose_and_skin(scene, api, animated):
-    """A hand with or without bone animation: a torque a script sets is solved at the next
-    frame, and the evaluated pose and skin are those of the solved pose."""
+def _animate(api, ob, animation):
+    """Key a hand in one of four ways; return the DOFs pinned by keyed rotations."""
+    if animation == "bones":
+        key_paper_experiment(api, ob)
+        return PAPER_PINNED
+    if animation == "torque":  # a keyed torque only: no bone transform is animated
+        api.set_torque(ob, "little.mcp.abd", 0.0, frame=1)
+        api.set_torque(ob, "little.mcp.abd", 90.0, frame=6)
+    elif animation == "pin":  # a keyed pin flag only
+        ob.pose.bones["little.proximal.R"].rotation_euler[0] = 1.2
+        api.pin(ob, "little.mcp.flex", frame=1)
+        api.unpin(ob, "little.mcp.flex", frame=4)
+    return []
+
+
+def _assert_solved(ob, frame):
+    """The pose equals the solve of the inputs at ``frame`` (read with every check)."""
+    from hand_rig.blender import live
+
+    skel, model = _rig(ob)
+    inp = live.read_inputs(ob, float(frame))
+    want = model.solve(torques=inp.torques, pins=inp.pins, use_limits=inp.use_limits,
+                       strength=inp.strength).angles
+    np.testing.assert_allclose(bone_angles(ob, skel), as_stored(want), atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("animation", ["none", "bones", "torque", "pin"])
+def test_script_torque_reaches_the_pose_and_skin(scene, api, animation):
+    """Whatever is animated, the pose solved at each frame, including a torque a script
+    sets, reaches the evaluated pose and the skin."""
     ob = api.add_hand()
     skin = _tip_skin(scene, ob)
-    if animated:
-        key_paper_experiment(api, ob)
-    _play(scene, (1, 2, 3, 4))
-    pinned = PAPER_PINNED if animated else []
+    _animate(api, ob, animation)
+    for f in (1, 2, 3, 4):
+        scene.frame_set(f)
+        _assert_solved(ob, f)
+        _assert_evaluated_current(ob, skin)
+    pinned = PAPER_PINNED if animation == "bones" else []
     ob.pose.bones["index.proximal.R"]["torque_flex"] = 80.0
     for f in (5, 6):
         scene.frame_set(f)
-        _assert_follows(ob, torques={"index.mcp.flex": 80.0}, pinned=pinned)
+        _assert_solved(ob, f)
         _assert_evaluated_current(ob, skin)
+    if animation not in ("none", "bones"):
+        return
     # An interactive edit (a slider tags the object): solved in depsgraph_update_post,
     # and Blender's extra pass re-evaluates the pose and the skin.
     ob.pose.bones["index.proximal.R"]["torque_flex"] = 20.0
@@ -303,13 +352,15 @@ def test_renamed_bones_and_other_side_do_not_reuse_solves(scene, api):
     key_paper_experiment(api, ob)
     api.set_torque(ob, {"ring.mcp.abd": 40.0})
     _play(scene)
+    api.set_torque(ob, {"ring.mcp.abd": 0.0})  # the same inputs after the swap below
+    _play(scene)
     bones = ob.data.bones
     bones["index.proximal.R"].name = "tmp"
     bones["ring.proximal.R"].name = "index.proximal.R"
     bones["tmp"].name = "ring.proximal.R"
-    for f in (3, 2, 4):  # the torque is on the bone now called index.proximal.R
+    for f in (3, 2, 4):  # same inputs, other bone order: memoised solves do not apply
         scene.frame_set(f)
-        _assert_follows(ob, torques={"index.mcp.abd": 40.0})
+        _assert_follows(ob)
     arm = ob.data
     bpy.data.objects.remove(ob)
     bpy.data.armatures.remove(arm)
@@ -379,11 +430,12 @@ def test_a_second_scene_sharing_the_hand(keyed, scene):
 
 
 def test_linked_library_hand_is_flagged(scene, api, tmp_path):
-    from rig_helpers import reset
+    from rig_helpers import PAPER_KEYS, reset
 
     lib = tmp_path / "lib.blend"
     ob = api.add_hand("R", name="Linked")
-    key_paper_experiment(api, ob)
+    for frame, angles in PAPER_KEYS.items():  # other keys than the local hand's
+        api.pin(ob, {k: 0.5 * v for k, v in angles.items()}, frame=frame)
     bpy.ops.wm.save_as_mainfile(filepath=str(lib))
     reset(bpy)
     local = api.add_hand("R", name="Linked")  # the same name, local
@@ -393,8 +445,160 @@ def test_linked_library_hand_is_flagged(scene, api, tmp_path):
     linked = dst.objects[0]
     scene = bpy.context.scene
     scene.collection.objects.link(linked)
-    _play(scene)
+    for f in (1, 2, 3, 4, 5, 2, 4, 3):  # quiet frames look the hands up by name + library
+        scene.frame_set(f)
+        _assert_follows(local)
     assert "linked from a library, so its pose cannot be written; make a library " \
         "override" in linked.get("hand_rig_error", "")
     assert local.get("hand_rig_error", "") == ""
-    _assert_follows(local)
+    from hand_rig.blender import live
+    from hand_rig.core import HandRigError
+
+    res = live.solve_rig(linked, 3.0, write=False)  # reading it is fine
+    assert res.angles[DOF_NAMES.index("middle.mcp.flex")] == pytest.approx(
+        0.5 * 60.0, abs=1e-3)  # its own keys, at half the local hand's
+    with pytest.raises(HandRigError, match=r"Linked \[lib\.blend\]: linked from a library: "
+                                           r"its action cannot be keyed"):
+        api.bake(linked, 1, 5)
+    with pytest.raises(HandRigError, match="its pose cannot be written"):
+        api.solve_now(linked)
+
+
+@pytest.mark.parametrize("how", ["background set", "collection instance"])
+def test_another_scene_showing_the_hand(keyed, scene, how):
+    """A second scene that shows the hand without linking it still sees the solved pose."""
+    ob = keyed
+    other = bpy.data.scenes.new("Other")
+    if how == "background set":
+        other.background_set = scene
+    else:
+        coll = bpy.data.collections.new("HandColl")
+        scene.collection.children.link(coll)
+        coll.objects.link(ob)
+        inst = bpy.data.objects.new("inst", None)
+        inst.instance_type = "COLLECTION"
+        inst.instance_collection = coll
+        other.collection.objects.link(inst)
+    skel, model = _rig(ob)
+    for f in (2, 4, 3):
+        scene.frame_set(f)
+        other.frame_set(f)
+        dg = other.view_layers[0].depsgraph
+        ev = next(i.object for i in dg.object_instances
+                  if i.object.original == ob) if how == "collection instance" \
+            else ob.evaluated_get(dg)
+        got = bone_angles(ev, skel, ev.pose.bones)
+        want = expected_angles(model, got, PAPER_PINNED)
+        np.testing.assert_allclose(got, as_stored(want), atol=1e-6, rtol=0)
+
+
+def test_a_handler_switching_the_action_calls_refresh(keyed, scene, api):
+    """Another frame-change handler switches the hand's action: with api.refresh() the
+    next frames use the new action, memoised frames included."""
+    from hand_rig.blender import anim
+
+    ob = keyed
+    first = ob.animation_data.action
+    second = first.copy()
+    ob.animation_data.action = second
+    if "action_slot" in ob.animation_data.bl_rna.properties and \
+            ob.animation_data.action_slot is None:
+        ob.animation_data.action_slot = second.slots[0]
+    for fc in anim.fcurves_of(ob):
+        for kp in fc.keyframe_points:
+            kp.co[1] *= 0.5
+            kp.handle_left[1] *= 0.5
+            kp.handle_right[1] *= 0.5
+    ob.animation_data.action = first
+    if "action_slot" in ob.animation_data.bl_rna.properties and \
+            ob.animation_data.action_slot is None:
+        ob.animation_data.action_slot = first.slots[0]
+    _play(scene)  # frames 1-5 memoised with the first action
+
+    def switch(scene, *_):
+        if scene.frame_current == 3 and ob.animation_data.action == first:
+            ob.animation_data.action = second
+            if "action_slot" in ob.animation_data.bl_rna.properties and \
+                    ob.animation_data.action_slot is None:
+                ob.animation_data.action_slot = second.slots[0]
+            api.refresh()
+
+    bpy.app.handlers.frame_change_pre.append(switch)  # after hand_rig's handler
+    try:
+        for f in (3, 4, 5, 2):
+            scene.frame_set(f)
+            if f != 3:  # at 3 the switch comes after the solve: one frame late
+                _assert_follows(ob)
+    finally:
+        bpy.app.handlers.frame_change_pre.remove(switch)
+    assert ob.animation_data.action == second
+
+
+def test_a_handler_switching_to_another_channel_layout(scene, api):
+    """Without api.refresh(), an action of another channel count is still caught at the
+    next frame not seen before (no stale indices, no internal error)."""
+    from hand_rig.blender import anim
+
+    ob = api.add_hand()
+    key_paper_experiment(api, ob)
+    full = ob.animation_data.action
+    thumb_only = full.copy()
+    _assign(ob, thumb_only)
+    fcurves = anim.fcurves_of(ob)
+    for fc in [c for c in fcurves if "middle" in c.data_path]:
+        fcurves.remove(fc)
+    _assign(ob, full)
+    _play(scene, (1, 2, 3))
+    assert _plan_curves(ob) > len(anim.fcurves_of(ob)) // 2
+
+    def switch(scene, *_):
+        if scene.frame_current == 3 and ob.animation_data.action != thumb_only:
+            _assign(ob, thumb_only)  # fewer channels
+
+    bpy.app.handlers.frame_change_pre.append(switch)
+    try:
+        scene.frame_set(3)
+    finally:
+        bpy.app.handlers.frame_change_pre.remove(switch)
+    thumb = [n for n in PAPER_PINNED if n.startswith("thumb")]
+    for f in (4, 5):  # never seen: their curve values are read, and the change noticed
+        scene.frame_set(f)
+        assert ob.get("hand_rig_error", "") == ""
+        _assert_follows(ob, pinned=thumb + ["middle.mcp.flex", "middle.pip.flex",
+                                            "middle.dip.flex"])
+
+
+def _assign(ob, action):
+    ad = ob.animation_data
+    ad.action = action
+    if "action_slot" in ad.bl_rna.properties and ad.action_slot is None:
+        ad.action_slot = action.slots[0]
+
+
+def _plan_curves(ob):
+    from hand_rig.blender import live
+
+    return len(live.state(ob).plan.fc_check)
+
+
+def test_each_hand_is_solved_once_on_quiet_frames(scene, api, tmp_path):
+    """A local and a linked hand of the same name: quiet frames look hands up by name and
+    library, so the local one is solved once and the linked one is left flagged."""
+    from rig_helpers import reset
+
+    from hand_rig.blender import live
+
+    lib = tmp_path / "lib.blend"
+    api.add_hand("R", name="Twin")
+    bpy.ops.wm.save_as_mainfile(filepath=str(lib))
+    reset(bpy)
+    local = api.add_hand("R", name="Twin")
+    key_paper_experiment(api, local)
+    with bpy.data.libraries.load(str(lib), link=True) as (_src, dst):
+        dst.objects = ["Twin"]
+    scene = bpy.context.scene
+    scene.collection.objects.link(dst.objects[0])
+    _play(scene)
+    dg = bpy.context.view_layer.depsgraph
+    assert live._quiet([dg])
+    assert live.solve_all(scene, 4.0, [dg]) == 1
