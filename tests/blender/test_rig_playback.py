@@ -46,27 +46,31 @@ def _assert_follows(ob, torques=None, pinned=PAPER_PINNED, strength=1.0):
 
 
 def _assert_evaluated_current(ob, skin=None):
-    """The evaluated pose matrices (and skin) equal a full re-evaluation of the originals."""
-    from hand_rig.blender import live
+    """The evaluated pose (and skin) is the pose of its own rotations: core FK of the
+    evaluated channels gives the evaluated bone tails, and the skin's tip vertices.
 
-    def snap():
-        dg = bpy.context.view_layer.depsgraph
-        ev = ob.evaluated_get(dg)
-        mats = np.array([np.array(pb.matrix) for pb in ev.pose.bones])
-        co = None
-        if skin is not None:
-            me = skin.evaluated_get(dg).data
-            co = np.array([v.co[:] for v in me.vertices])
-        return mats, co
+    Nothing is re-evaluated here, so the playback shortcuts stay in use between frames.
+    """
+    from hand_rig.core import fk
 
-    before = snap()
-    with live.suspended():
-        ob.update_tag()
-        bpy.context.view_layer.update()
-    after = snap()
-    np.testing.assert_allclose(before[0], after[0], atol=1e-6)
+    skel, _ = _rig(ob)
+    dg = bpy.context.view_layer.depsgraph
+    ev = ob.evaluated_get(dg)
+    bones = ev.pose.bones
+    root = bones[skel.bone_names[0]]
+    pose = np.concatenate([np.array(root.location), np.degrees(np.array(root.rotation_euler)),
+                           bone_angles(ev, skel, bones)])
+    tails = fk.tails(skel, fk.link_frames(skel, pose))
+    got = np.array([bones[n].tail for n in skel.bone_names])
+    np.testing.assert_allclose(got, tails, atol=1e-5, rtol=0)
     if skin is not None:
-        np.testing.assert_allclose(before[1], after[1], atol=1e-6)
+        world = np.array(ob.matrix_world)
+        want = tails @ world[:3, :3].T + world[:3, 3]
+        me = skin.evaluated_get(dg).data
+        co = np.array([v.co[:] for v in me.vertices])
+        order = [b.name for b in ob.data.bones]
+        np.testing.assert_allclose(co[[order.index(n) for n in skel.bone_names]], want,
+                                   atol=1e-5, rtol=0)
 
 
 def _tip_skin(scene, ob):
