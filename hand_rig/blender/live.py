@@ -384,16 +384,16 @@ def _structure(ob, st, skeleton, arm, quiet):
     return bones, plan, fcl
 
 
-def _fcurve_list(ob, st=None):
-    """The F-curves of the plan (``st``: also check they are the planned action's)."""
+def _fcurve_list(ob, st):
+    """The planned F-curves, fetched on a quiet frame (a checked frame has them).
+
+    Raises :class:`_Stale` if they are not the planned action's any more: another
+    handler changed it within a frame change (its tag was consumed there).
+    """
     fcurves = anim.fcurves_of(ob)
-    if st is not None and (fcurves is None or len(fcurves) != st.plan_key[2] or
-                           ob.animation_data.action.as_pointer() != st.plan_key[1]):
-        raise _Stale  # another handler changed the action within a frame change
-    if fcurves is None:  # unreachable: removing an action tags
-        invalidate()
-        raise HandRigError("its action changed while the frame was solved; it is solved "
-                           "again at the next update", where=ob.name)
+    if fcurves is None or len(fcurves) != st.plan_key[2] or \
+            ob.animation_data.action.as_pointer() != st.plan_key[1]:
+        raise _Stale
     return fcurves[:]
 
 
@@ -424,9 +424,7 @@ def _animated(ob, st, plan, fcl, frame, quiet):
     if not plan.animated:
         return _NO_ANIMATION
     if not quiet:
-        if fcl is None:
-            fcl = _fcurve_list(ob)
-        return _evaluate(plan, fcl, frame)
+        return _evaluate(plan, fcl, frame)  # a checked frame: _structure fetched them
     memo = st.memo
     if memo is None or memo[0] != _GEN[0] or memo[1] is not plan:
         memo = st.memo = (_GEN[0], plan, {})
@@ -488,8 +486,8 @@ def _gather(ob, st, skeleton, frame, arm=None, quiet=False):
         if not math.isfinite(total):
             raise ValueError
     except (KeyError, TypeError, ValueError):
-        if fcl is None and frame is not None and plan.fc_check:
-            fcl = _fcurve_list(ob)
+        if fcl is None and frame is not None and plan.animated:
+            fcl = _fcurve_list(ob, st)
         torques, pin_k, pin_v = _slow_inputs(plan, dbs, fcl, rot, frame)
     signs = st.signs
     x = list(torques)
@@ -623,8 +621,7 @@ def _solve(ob, arm, st, skeleton, model, frame, write, targets=None, quiet=False
     else:
         # The inputs are checked by _gather: the solver's lean entry skips re-checking
         # them (same result as model.solve, bit for bit).
-        res = solve_prepared(model, _solver_of(st, model, inp), inp.x, inp.use_limits,
-                             inp.strength)
+        res = _solve_prepared(st, model, inp)
     if write:
         if targets is not None and (not st.plan.pose_animated or _shared(ob, st)):
             # Untagged writes need the frame's pass to re-evaluate this pose (it does when a
@@ -653,14 +650,19 @@ def _shared(ob, st):
     return hit[1]
 
 
-def _solver_of(st, model, inp):
-    """The core's solver for this pin set and strength (the last one kept on ``st``)."""
+def _solve_prepared(st, model, inp):
+    """``solve_prepared`` of ``inp`` with the core's solver for its pin set and strength.
+
+    The last solver used is kept on ``st``.
+    """
     hit = st.solver
     if hit is not None and hit[0] is model and hit[1] == inp.pin_k and hit[2] == inp.strength:
-        return hit[3]
-    solver = pinned_solver(model, frozenset(DOF_NAMES[k] for k in inp.pin_k), inp.strength)
-    st.solver = (model, inp.pin_k, inp.strength, solver)
-    return solver
+        solver = hit[3]
+    else:
+        solver = pinned_solver(model, frozenset(DOF_NAMES[k] for k in inp.pin_k),
+                               inp.strength)
+        st.solver = (model, inp.pin_k, inp.strength, solver)
+    return solve_prepared(model, solver, inp.x, inp.use_limits, inp.strength)
 
 
 def _free_values(st, inp, angles_deg):
@@ -687,8 +689,7 @@ def _memo_solve(st, model, inp):
     key = (inp.pin_k, tuple(inp.x), inp.use_limits, inp.strength)
     hit = memo[3].get(key)
     if hit is None:
-        res = solve_prepared(model, _solver_of(st, model, inp), inp.x, inp.use_limits,
-                             inp.strength)
+        res = _solve_prepared(st, model, inp)
         res.angles.flags.writeable = False
         hit = (res, _free_values(st, inp, res.angles))
         if len(memo[3]) >= 4096:
@@ -785,7 +786,7 @@ def forget_scene_cache():
     invalidate()
 
 
-def hand_objects(scene, quiet=False):
+def hand_objects(scene):
     """The hand_rig armature objects of ``scene``.
 
     The scan of ``scene.objects`` is cached (a scene may hold thousands of objects and
@@ -795,9 +796,6 @@ def hand_objects(scene, quiet=False):
     Parameters
     ----------
     scene : bpy.types.Scene
-    quiet : bool
-        Nothing was tagged since the cache was checked (see :func:`_structure`): the
-        object counts are not compared again.
 
     Returns
     -------
@@ -806,8 +804,6 @@ def hand_objects(scene, quiet=False):
     """
     objects = scene.objects
     hit = _HANDS.get(scene.name_full)
-    if quiet and hit is not None and hit[2] == _GEN[0]:
-        return [ob for ob, _arm, _name in _hands(scene, True)]
     key = (len(objects), len(bpy.data.armatures))
     if hit is not None and hit[0] == key:
         out = [objects.get(name) for name in hit[1]]
