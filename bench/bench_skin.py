@@ -101,21 +101,13 @@ def run(quick=False):
         out.append({"name": "skin Blender object (vertex groups, modifiers)", "value": extra,
                     "unit": "s", "target": "<= 1 s", "baseline": None, "ok": extra <= 1.0,
                     "note": note})
-        soft, note = rows["surface"]
-        out.append({"name": "skin Blender object, surface blend 1.0 (weights + groups)",
-                    "value": soft, "unit": "s", "target": "<= 1 s",
-                    "baseline": f"rigid, same run: {extra:.3f} s", "ok": soft <= 1.0,
-                    "note": note})
-        smooth, note = rows["smooth"]
-        out.append({"name": "skin Blender object, smooth blend 1.0 (weights + groups)",
-                    "value": smooth, "unit": "s", "target": "<= 1 s",
-                    "baseline": f"rigid, same run: {extra:.3f} s", "ok": smooth <= 1.0,
-                    "note": note})
-        opt, note = rows["optimise"]
-        out.append({"name": "skin Blender object, optimise blend (weights + groups)",
-                    "value": opt, "unit": "s", "target": "<= 1 s",
-                    "baseline": f"rigid, same run: {extra:.3f} s", "ok": opt <= 1.0,
-                    "note": note})
+        for key, what in (("surface", "surface blend 1.0"), ("smooth", "smooth blend 1.0"),
+                          ("optimise", "optimise blend")):
+            value, note = rows[key]
+            out.append({"name": f"skin Blender object, {what} (weights + groups)",
+                        "value": value, "unit": "s", "target": "<= 1 s",
+                        "baseline": f"rigid, same run: {extra:.3f} s", "ok": value <= 1.0,
+                        "note": note})
     return out
 
 
