@@ -35,6 +35,14 @@ def other_hand():
     return generate_sample(spec, truth_spacing=1.2e-3)
 
 
+@pytest.fixture(scope="module")
+def other_mesh(other_hand):
+    """The other hand's skeleton and skin mesh (built once; the tests only read them)."""
+    pal, dor = _scans(other_hand)
+    sk = Skeleton.from_placement(other_hand["skeleton"])
+    return sk, build_skin(pal, dor, sk).mesh
+
+
 def _scans(s):
     return [Scan(s[v]["points"].astype(float), s[v]["markers"].astype(float), v, v)
             for v in ("palmar", "dorsal")]
@@ -318,13 +326,11 @@ def test_surface_weights_blend_the_webs(sample_result):
         surface_weights(mesh, sk, -1.0)
 
 
-def test_surface_weights_on_the_other_hand(other_hand):
+def test_surface_weights_on_the_other_hand(other_mesh):
     from hand_rig.core.skin.quality import stretch
     from hand_rig.core.skin.weights import surface_weights
 
-    pal, dor = _scans(other_hand)
-    sk = Skeleton.from_placement(other_hand["skeleton"])
-    mesh = build_skin(pal, dor, sk).mesh
+    sk, mesh = other_mesh
     soft = stretch(mesh, sk, weights=surface_weights(mesh, sk))
     rigid = stretch(mesh, sk)
     for pose in ("fist", "spread"):
@@ -365,13 +371,11 @@ def test_smooth_weights_keep_every_edge_within_2x_on_the_sample(sample_result):
     assert np.array_equal(z_links, s_links) and np.array_equal(z_w, s_w)
 
 
-def test_smooth_weights_on_the_other_hand(other_hand):
+def test_smooth_weights_on_the_other_hand(other_mesh):
     from hand_rig.core.skin.quality import stretch
     from hand_rig.core.skin.weights import smooth_weights, surface_weights
 
-    pal, dor = _scans(other_hand)
-    sk = Skeleton.from_placement(other_hand["skeleton"])
-    mesh = build_skin(pal, dor, sk).mesh
+    sk, mesh = other_mesh
     links, w = smooth_weights(mesh, sk)
     _check_weight_rows(mesh, links, w)
     soft = stretch(mesh, sk, weights=(links, w))
@@ -583,13 +587,11 @@ def test_optimised_weights_stay_near_the_surface_blend(sample_result, sample_opt
     _check_weight_rows(mesh, *few)
 
 
-def test_optimised_weights_on_the_other_hand(other_hand):
+def test_optimised_weights_on_the_other_hand(other_mesh):
     from hand_rig.core.skin.quality import bone_points_outside, stretch
     from hand_rig.core.skin.weights import optimised_weights
 
-    pal, dor = _scans(other_hand)
-    sk = Skeleton.from_placement(other_hand["skeleton"])
-    mesh = build_skin(pal, dor, sk).mesh
+    sk, mesh = other_mesh
     links, w = optimised_weights(mesh, sk)
     _check_weight_rows(mesh, links, w)
     opt = stretch(mesh, sk, weights=(links, w))
