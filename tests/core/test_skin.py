@@ -18,6 +18,9 @@ from hand_rig.core.skin.section import mesh_topology, polar_resample
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "samples" / "scans"
+#: ``python -m hand_rig skin`` on the bundled sample scans.
+SAMPLE_ARGS = ("skin", "--palmar", str(SAMPLE / "palmar.npz"), "--dorsal",
+               str(SAMPLE / "dorsal.npz"), "--skeleton", str(SAMPLE / "skeleton.json"))
 
 
 @pytest.fixture(scope="module")
@@ -203,9 +206,7 @@ def test_ply_and_mm_input_give_the_same_mesh(tmp_path, sample_result):
 @pytest.mark.parametrize("ext", [".npz", ".ply", ".obj"])
 def test_cli_skin_writes_mesh_with_labels(tmp_path, capsys, ext):
     out = tmp_path / f"skin{ext}"
-    rc = main(["skin", "--palmar", str(SAMPLE / "palmar.npz"), "--dorsal",
-               str(SAMPLE / "dorsal.npz"), "--skeleton", str(SAMPLE / "skeleton.json"),
-               "--out", str(out), "--sections", "40", "--ring", "8"])
+    rc = main([*SAMPLE_ARGS, "--out", str(out), "--sections", "40", "--ring", "8"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["mesh"]["sections"] == 40 and summary["mesh"]["ring"] == 8
@@ -224,8 +225,7 @@ def test_cli_skin_writes_mesh_with_labels(tmp_path, capsys, ext):
 
 
 def test_cli_surface_blend_writes_normalised_weights(tmp_path, capsys):
-    args = ["skin", "--palmar", str(SAMPLE / "palmar.npz"), "--dorsal",
-            str(SAMPLE / "dorsal.npz"), "--skeleton", str(SAMPLE / "skeleton.json")]
+    args = list(SAMPLE_ARGS)
     out = tmp_path / "skin.npz"
     assert main(args + ["--out", str(out), "--surface-blend", "1.0"]) == 0
     capsys.readouterr()
@@ -398,8 +398,7 @@ def test_assess_reports_smooth_motion(sample_result):
 
 
 def test_cli_smooth_blend(tmp_path, capsys):
-    args = ["skin", "--palmar", str(SAMPLE / "palmar.npz"), "--dorsal",
-            str(SAMPLE / "dorsal.npz"), "--skeleton", str(SAMPLE / "skeleton.json")]
+    args = list(SAMPLE_ARGS)
     out = tmp_path / "skin.npz"
     assert main(args + ["--out", str(out), "--smooth-blend", "1.0"]) == 0
     capsys.readouterr()
@@ -614,8 +613,7 @@ def test_assess_reports_optimised_motion(sample_result):
 
 
 def test_cli_optimise_blend(tmp_path, capsys):
-    args = ["skin", "--palmar", str(SAMPLE / "palmar.npz"), "--dorsal",
-            str(SAMPLE / "dorsal.npz"), "--skeleton", str(SAMPLE / "skeleton.json")]
+    args = list(SAMPLE_ARGS)
     out = tmp_path / "skin.npz"
     assert main(args + ["--out", str(out), "--optimise-blend"]) == 0
     capsys.readouterr()
