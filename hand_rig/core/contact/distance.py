@@ -298,6 +298,35 @@ class ProxyKinematics:
         diff = pa - pb
         return np.sqrt(_dot(diff, diff)) - reach, pa, pb
 
+    def floor_gaps(self, ends, floor):
+        """Pair gaps, exact where they may be below ``floor``; a lower bound elsewhere.
+
+        The segments lie in the spheres about their middles (radius the half length), so
+        ``|c_a - c_b| - (sphere reach)`` bounds a gap from below; only pairs whose bound is
+        below ``floor`` (plus a nanometre for rounding) get the exact segment distance, the
+        same numbers :meth:`pair_gaps` gives them. Every value below ``floor`` is exact and
+        every other value is at least ``floor``.
+
+        Parameters
+        ----------
+        ends : numpy.ndarray
+            From :meth:`ends`, shape ``(3, P, 2, N)``.
+        floor : float
+            Metres.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(K, N)`` metres.
+        """
+        mid = ends[:, :, 0] + ends[:, :, 1]  # twice the middles, (3, P, N)
+        dc = mid[:, self.pair_a] - mid[:, self.pair_b]
+        gap = 0.5 * np.sqrt(_dot(dc, dc)) - self.sphere_reach[:, None]
+        kk, nn = np.nonzero(gap < floor + 1e-9)
+        if kk.size:
+            gap[kk, nn] = self.pair_gaps(ends, kk, nn)[0]
+        return gap
+
     def gaps(self, theta):
         """Gaps of every pair for postures, shape ``(N, K)`` (see :meth:`pair_gaps`).
 
@@ -331,7 +360,7 @@ class ProxyKinematics:
         o = pose.org[:, self.dof_digit, self.dof_slot]
         return np.concatenate([u, -_cross(u, o)])
 
-    def gradients(self, twists, pairs, rows, pa, pb):
+    def gradients(self, twists, pairs, rows, pa, pb, dofs=None):
         """Gradients of pair gaps with respect to the 25 angles (metres per degree).
 
         Parameters
@@ -342,22 +371,25 @@ class ProxyKinematics:
             Shape ``(M,)``: pair and posture of each gap.
         pa, pb : numpy.ndarray
             Shape ``(3, M)``: their closest points.
+        dofs : numpy.ndarray, optional
+            Only these DOF columns (default all 25).
 
         Returns
         -------
         numpy.ndarray
-            Shape ``(M, 25)``.
+            Shape ``(M, 25)`` (or ``(M, len(dofs))``).
         """
         diff = pa - pb
         dist = np.sqrt(_dot(diff, diff))
         n = diff / np.where(dist > 1e-12, dist, 1.0)
         wa = np.concatenate([_cross(pa, n), n])  # (6, M)
         wb = np.concatenate([_cross(pb, n), n])
-        t = twists[:, :, rows]  # (6, 25, M)
-        ga = (t * wa[:, None]).sum(axis=0)
-        gb = (t * wb[:, None]).sum(axis=0)
-        return (np.where(self.moves_a[pairs].T, ga, 0.0)
-                - np.where(self.moves_b[pairs].T, gb, 0.0)).T
+        cols = slice(None) if dofs is None else dofs
+        t = twists[:, cols][:, :, rows]  # (6, D, M)
+        ga = np.einsum("dkm,dm->mk", t, wa)
+        gb = np.einsum("dkm,dm->mk", t, wb)
+        return (np.where(self.moves_a[pairs][:, cols], ga, 0.0)
+                - np.where(self.moves_b[pairs][:, cols], gb, 0.0))
 
     def pair_names(self, k):
         """Digit names of pair ``k``.

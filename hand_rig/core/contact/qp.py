@@ -113,7 +113,7 @@ def active_set_batch(hinv, scale, x0, lo, hi, G, e, valid, low, up, act, max_ite
                 sel = sel_all[s0:s0 + step]
                 rows = todo[sel]
                 idx = np.argsort(~active[sel], axis=1, kind="stable")[:, :k]
-                zr = np.take_along_axis(z_mat[rows], idx[:, :, None], axis=1)  # (r, k, n_c)
+                zr = z_mat[rows[:, None], idx]  # (r, k, n_c)
                 sub = np.take_along_axis(zr, idx[:, None, :], axis=2)  # (r, k, k)
                 rhs = np.take_along_axis(rhs_all[sel], idx, axis=1)
                 try:

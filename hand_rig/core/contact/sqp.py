@@ -16,7 +16,7 @@ import logging
 import numpy as np
 
 from ..skeleton import DOF_NAMES
-from .subproblem import SubProblem
+from .subproblem import NEAR_M, SubProblem
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +116,8 @@ class ContactSolver(SubProblem):
         """
         if theta.shape[0] == 1:
             return np.array([bool(self.kin.gaps_one(theta[0]).min() < 0.0)])
-        return (self.kin.gaps(theta) < 0.0).any(axis=1)
+        kin = self.kin
+        return (kin.floor_gaps(kin.ends(kin.pose(theta)), 0.0) < 0.0).any(axis=0)
 
     def _start(self, x_box, theta_p, gap_box):
         """Step 2: where the SQP starts.
@@ -126,20 +127,26 @@ class ContactSolver(SubProblem):
         answer without contact; a deep one at the last point before the first overlap on
         the path from the flat hand.
         """
-        r, f = x_box.shape
         shallow = (gap_box >= -SHALLOW * self.min_radius[:, None]).all(axis=0)
         if shallow.all():
             return x_box.copy()
-        ts = np.arange(PATH_STEPS) / PATH_STEPS
-        path = self.x_ref + ts[None, :, None] * (x_box - self.x_ref)[:, None, :]  # (R, T, F)
-        theta = self._theta(path.reshape(r * PATH_STEPS, f),
-                            np.repeat(theta_p, PATH_STEPS, axis=0))
-        ok = (self.kin.gaps(theta) >= 0.0).all(axis=1).reshape(r, PATH_STEPS)
-        first_bad = np.where(ok.all(axis=1), PATH_STEPS, np.argmin(ok, axis=1))
+        # Deep rows walk the path point by point; a row leaves at its first overlap.
+        kin = self.kin
+        deep = np.flatnonzero(~shallow)
+        step = x_box[deep] - self.x_ref
+        first_bad = np.full(deep.size, PATH_STEPS)
+        walking = np.arange(deep.size)
+        for i in range(PATH_STEPS):
+            x = self.x_ref + (i / PATH_STEPS) * step[walking]
+            theta = self._theta(x, theta_p[deep[walking]])
+            bad = (kin.floor_gaps(kin.ends(kin.pose(theta)), 0.0) < 0.0).any(axis=0)
+            first_bad[walking[bad]] = i
+            walking = walking[~bad]
+            if walking.size == 0:
+                break
         start = x_box.copy()
-        fine = (first_bad > 0) & ~shallow
-        pick = np.maximum(first_bad - 1, 0)
-        start[fine] = path[np.flatnonzero(fine), pick[fine]]
+        fine = np.flatnonzero(first_bad > 0)
+        start[deep[fine]] = self.x_ref + ((first_bad[fine] - 1) / PATH_STEPS)[:, None] * step[fine]
         return start
 
     def _evaluate(self, x, theta_p):
@@ -147,7 +154,8 @@ class ContactSolver(SubProblem):
         kin = self.kin
         pose = kin.pose(self._theta(x, theta_p))
         ends = kin.ends(pose)
-        return _State(pose, ends, kin.pair_gaps(ends)[0])
+        # Gaps above NEAR_M only enter as "far" (a bound >= NEAR_M serves, see floor_gaps).
+        return _State(pose, ends, kin.floor_gaps(ends, NEAR_M))
 
     def _energy(self, x, x0):
         d = (x - x0) @ self.chol.T
@@ -265,7 +273,7 @@ class ContactSolver(SubProblem):
                 if use.any():
                     pu, ru, ku = pairs[use], rr[use], kind[use]
                     pa_n, pb_n, _ = self._entry_points(trial.ends, pu, ru, ku)
-                    g_new = kin.gradients(trial.twists(kin), pu, ru, pa_n, pb_n)[:, self.F]
+                    g_new = kin.gradients(trial.twists(kin), pu, ru, pa_n, pb_n, self.F)
                     np.add.at(y, ru, -lam_e[use, None] * (g_new - grad[use]))
             # The gaps' part of y is bounded (a closest point jumping between capsule ends
             # makes the gradient jump): at most CURVATURE_MAX x scale per degree of step.

@@ -28,6 +28,9 @@ MAX_ENTRIES = 16
 PARALLEL_SEGMENTS = 0.9
 #: Unit rows more parallel than this are one constraint (the most restrictive is kept).
 PARALLEL_COS = 1.0 - 1e-9
+#: Sweeps of the batched active set before a row goes to the dual method (it settles in
+#: a few; a row still cycling after this many is solved row by row, the same optimum).
+QP_SWEEPS = 12
 
 
 class SubProblem:
@@ -109,7 +112,7 @@ class SubProblem:
             keep[order[rank >= MAX_ENTRIES]] = False
             rr, pairs, kind, pa, pb, gap = (rr[keep], pairs[keep], kind[keep], pa[:, keep],
                                             pb[:, keep], gap[keep])
-            grad = kin.gradients(st.twists(kin), pairs, rr, pa, pb)[:, self.F]
+            grad = kin.gradients(st.twists(kin), pairs, rr, pa, pb, self.F)
             norm = np.sqrt(np.einsum("mf,mf->m", grad, grad))
             still = norm > 1e-12  # a pair no free DOF moves: nothing to decide
             grad, norm, gap = grad[still], norm[still], gap[still]
@@ -152,7 +155,7 @@ class SubProblem:
         gt = np.swapaxes(g, 0, 1)  # (r, m, F)
         x_new, low, up, act, lam, settled = active_set_batch(
             binv, self.scale, x0q, self.lo, self.hi, gt, e.T, valid.T, low, up, act0.T,
-            group=group.T)
+            max_iter=QP_SWEEPS, group=group.T)
         elastic_rows = np.zeros(r, dtype=bool)
         for j in np.flatnonzero(~settled):
             v = valid[:, j]
