@@ -42,7 +42,7 @@ _SLOT_OF = {int(i): (d, s) for (d, s), i in np.ndenumerate(_CHAIN) if i >= 0}
 
 
 def _dot(a, b):
-    return (a * b).sum(axis=0)
+    return np.einsum("i...,i...->...", a, b)  # (a * b).sum(axis=0), bit for bit
 
 
 def _cross(a, b):
@@ -125,6 +125,7 @@ class ProxyKinematics:
         # (3, 3, 1, 5, 4, 1) for the broadcast product with B, and (3, 5, 4, 1).
         self.off_rot = np.moveaxis(off[:, :, :3, :3], (2, 3), (0, 1))[:, :, None, ..., None]
         self.off_t = np.moveaxis(off[:, :, :3, 3], 2, 0)[..., None]
+        self.off_rot3 = np.ascontiguousarray(self.off_rot[:, :, 0, ..., 0])  # (3, 3, 5, 4)
         # DOF index per (digit, slot) and axis; _N = "none" (a zero appended to theta).
         flex = np.full((n_d, _SLOTS), _N, dtype=np.int64)
         abd = np.full((n_d, _SLOTS), _N, dtype=np.int64)
@@ -206,12 +207,12 @@ class ProxyKinematics:
         b[2, 0] = 0.0
         b[2, 1] = sx
         b[2, 2] = cx
-        rot = (self.off_rot * b[None]).sum(axis=1)  # local rotations, (3, 3, 5, 4, N)
+        rot = np.einsum("ijds,jkdsn->ikdsn", self.off_rot3, b)  # local, (3, 3, 5, 4, N)
         org = np.broadcast_to(self.off_t, (3,) + x.shape).copy()
         for s in range(1, _SLOTS):
             prev = rot[:, :, :, s - 1]
-            org[:, :, s] = org[:, :, s - 1] + (prev * org[None, :, :, s]).sum(axis=1)
-            rot[:, :, :, s] = (prev[:, :, None] * rot[None, :, :, :, s]).sum(axis=1)
+            org[:, :, s] = org[:, :, s - 1] + np.einsum("ijdn,jdn->idn", prev, org[:, :, s])
+            rot[:, :, :, s] = np.einsum("ijdn,jkdn->ikdn", prev, rot[:, :, :, s])
         return Pose(rot, org, sx, cx)
 
     def gaps_one(self, theta):
@@ -264,7 +265,7 @@ class ProxyKinematics:
         """
         r = pose.rot[:, :, self.cap_digit, self.cap_slot]  # (3, 3, P, N)
         o = pose.org[:, self.cap_digit, self.cap_slot]  # (3, P, N)
-        return (r[:, :, :, None] * self.cap_local[None]).sum(axis=1) + o[:, :, None]
+        return np.einsum("ijpn,jpe->ipen", r, self.cap_local[..., 0]) + o[:, :, None]
 
     def pair_gaps(self, ends, pairs=None, rows=None):
         """Signed gaps (negative: overlap) and closest points of pairs.

@@ -348,16 +348,24 @@ def _bfgs(b, binv, s, y):
     ok &= sy > 1e-18
     if not ok.any():
         return b, binv
-    b, binv = b.copy(), binv.copy()
-    s, y, bs, sbs, sy = s[ok], y[ok], bs[ok], sbs[ok], sy[ok]
-    b[ok] += (y[:, :, None] * y[:, None, :]) / sy[:, None, None] \
+    # Updated in place (the caller owns both and keeps no other view of them).
+    every = bool(ok.all())
+    if not every:
+        s, y, bs, sbs, sy = s[ok], y[ok], bs[ok], sbs[ok], sy[ok]
+    db = (y[:, :, None] * y[:, None, :]) / sy[:, None, None] \
         - (bs[:, :, None] * bs[:, None, :]) / sbs[:, None, None]
-    hy = np.einsum("rij,rj->ri", binv[ok], y)
+    hy = np.einsum("rij,rj->ri", binv if every else binv[ok], y)
     yhy = np.einsum("ri,ri->r", y, hy)
     # (I - s y^T / sy) Hinv (I - y s^T / sy) + s s^T / sy, expanded.
-    binv[ok] += (((sy + yhy) / sy ** 2)[:, None, None] * (s[:, :, None] * s[:, None, :])
-                 - (hy[:, :, None] * s[:, None, :] + s[:, :, None] * hy[:, None, :])
-                 / sy[:, None, None])
+    dh = (((sy + yhy) / sy ** 2)[:, None, None] * (s[:, :, None] * s[:, None, :])
+          - (hy[:, :, None] * s[:, None, :] + s[:, :, None] * hy[:, None, :])
+          / sy[:, None, None])
+    if every:
+        b += db
+        binv += dh
+    else:
+        b[ok] += db
+        binv[ok] += dh
     return b, binv
 
 
