@@ -385,8 +385,10 @@ class ProxyKinematics:
         n = diff / np.where(dist > 1e-12, dist, 1.0)
         wa = np.concatenate([_cross(pa, n), n])  # (6, M)
         wb = np.concatenate([_cross(pb, n), n])
+        if dofs is not None and len(dofs) == _N:
+            dofs = None  # every DOF (sorted free DOFs, nothing pinned): no gather
         cols = slice(None) if dofs is None else dofs
-        t = twists[:, cols][:, :, rows]  # (6, D, M)
+        t = (twists if dofs is None else twists[:, dofs])[:, :, rows]  # (6, D, M)
         ga = np.einsum("dkm,dm->mk", t, wa)
         gb = np.einsum("dkm,dm->mk", t, wb)
         return (np.where(self.moves_a[pairs][:, cols], ga, 0.0)
