@@ -12,6 +12,7 @@ and without contact, same run.
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
@@ -31,6 +32,21 @@ def _proxies():
     scans = Path(__file__).resolve().parent.parent / "samples" / "scans"
     res = build_skin(scans / "palmar.npz", scans / "dorsal.npz", scans / "skeleton.json")
     return fit_proxies(res.skeleton, vertices=res.mesh.vertices, labels=res.mesh.labels)
+
+
+class _StopCount(logging.Handler):
+    """Counts the rows the contact solve reports as needing more than MAX_SQP steps
+    (``long``) and as not converged after MAX_SQP_LONG (``stopped``)."""
+
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.long = self.stopped = 0
+
+    def emit(self, record):
+        if "needed more than" in record.msg:
+            self.long += int(record.args[0])
+        elif "did not converge" in record.msg:
+            self.stopped += int(record.args[0])
 
 
 def _interleaved(fa, fb, items, rounds):
@@ -95,6 +111,11 @@ def run(quick=False):
     big = Sampler(parse_config({"posture": {"avoid_contact": False, "pins": [0, 0]}}), model)
     tau = np.array([big.draw(11, i).torques for i in range(nb)])
     model.solve_batch(tau[:200], avoid_contact=px)
+    stopped = _StopCount()
+    log = logging.getLogger("hand_rig.core.contact.sqp")
+    level = log.level
+    log.addHandler(stopped)
+    log.setLevel(logging.INFO)
     tb0, tb1 = [], []
     for _ in range(2 if quick else 3):
         t0 = time.perf_counter()
@@ -103,13 +124,17 @@ def run(quick=False):
         t0 = time.perf_counter()
         r1 = model.solve_batch(tau, avoid_contact=px)
         tb1.append(time.perf_counter() - t0)
+    log.removeHandler(stopped)
+    log.setLevel(level)
     rate0, rate1 = nb / min(tb0), nb / min(tb1)
     share = float((np.abs(r1.angles_deg - r0.angles_deg).max(axis=1) > 0).mean())
     worst = float(kin.gaps(r1.angles_deg).min())
     rows.append({"name": f"contact: batch of {nb:,} with contact", "value": rate1,
                  "unit": "postures/s", "target": ">= 20,000",
                  "baseline": f"without contact {rate0:,.0f}/s", "ok": rate1 >= 20_000,
-                 "note": f"{share:.0%} of rows in contact; smallest gap {worst * 1e9:.2f} nm"})
+                 "note": f"{share:.0%} of rows in contact; smallest gap {worst * 1e9:.2f} nm; "
+                         f"{stopped.long // len(tb1)} rows needed more than 40 SQP steps, "
+                         f"{stopped.stopped // len(tb1)} not converged in 400"})
     return rows
 
 

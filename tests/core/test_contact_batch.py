@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from hand_rig.core import DOF_NAMES, PostureModel
+from hand_rig.core.contact import default_proxies, sqp
 from hand_rig.core.contact.solve import kinematics
 from hand_rig.core.contact.sqp import GAP_TOL_M
 from hand_rig.core.dataset.config import parse_config
@@ -65,3 +66,25 @@ def test_batch_answer_does_not_depend_on_the_batch(drawn):
         one = MODEL.solve_batch(tau[k:k + 1], avoid_contact=px).angles_deg[0]
         j = int(np.flatnonzero(np.flatnonzero(free) == k)[0])
         np.testing.assert_allclose(one, big[j], rtol=0, atol=ATOL_DEG)
+
+
+def test_rows_still_moving_after_the_common_steps_go_on_to_the_minimum(monkeypatch, caplog):
+    # Found by the property test of test_contact.py: near a kink of a gap the quasi-Newton
+    # SQP takes more than MAX_SQP steps; stopped there it was 118 energy units too high.
+
+    pins = {"little.hm.abd": 0.0, "ring.dip.flex": 0.0, "thumb.ip.flex": 61.0,
+            "thumb.mcp.abd": 0.0}
+    tau = np.zeros(N)
+    tau[[2, 5, 7, 8, 9, 15, 16, 17, 19, 21]] = [1, 139, 17, 20, 7, 15, -62, 160, 28, 99]
+    kin = kinematics(default_proxies("R"))
+    with caplog.at_level("INFO", logger="hand_rig.core.contact.sqp"):
+        res = MODEL.solve(torques=tau, pins=pins, avoid_contact=True)
+    assert f"needed more than {sqp.MAX_SQP} SQP steps" in caplog.text
+    assert "did not converge" not in caplog.text
+    assert kin.gaps(res.angles).min() >= -GAP_TOL_M
+    caplog.clear()
+    monkeypatch.setattr(sqp, "MAX_SQP_LONG", sqp.MAX_SQP)
+    with caplog.at_level("INFO", logger="hand_rig.core.contact.sqp"):
+        short = MODEL.solve(torques=tau, pins=pins, avoid_contact=True)
+    assert f"did not converge in {sqp.MAX_SQP} steps" in caplog.text
+    assert short.energy > res.energy + 1.0

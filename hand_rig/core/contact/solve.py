@@ -49,6 +49,7 @@ from .sqp import (
     GAP_TOL_M,
     MAX_HALVINGS,
     MAX_SQP,
+    MAX_SQP_LONG,
     PATH_STEPS,
     REPORT_M,
     RESET_FACTOR,
@@ -63,7 +64,8 @@ from .sqp import (
 from .subproblem import MAX_ENTRIES, MAX_ROWS, NEAR_M, PARALLEL_COS, PARALLEL_SEGMENTS
 
 __all__ = ["ARMIJO", "CURVATURE_MAX", "ContactReport", "ContactSolver", "GAP_TOL_M",
-           "MAX_ENTRIES", "MAX_HALVINGS", "MAX_ROWS", "MAX_SQP", "NEAR_M", "PARALLEL_COS",
+           "MAX_ENTRIES", "MAX_HALVINGS", "MAX_ROWS", "MAX_SQP", "MAX_SQP_LONG",
+           "NEAR_M", "PARALLEL_COS",
            "PARALLEL_SEGMENTS", "PATH_STEPS", "REPORT_M", "RESET_FACTOR", "RHO_ELASTIC",
            "RHO_MIN", "SHALLOW", "STALL_TOL_DEG", "STEP_TOL_DEG", "contact_solver",
            "forced_warnings", "kinematics", "refine_group", "refine_result", "resolve"]

@@ -21,8 +21,11 @@ from .subproblem import NEAR_M, SubProblem
 log = logging.getLogger(__name__)
 
 _N = len(DOF_NAMES)
-#: SQP steps before a row is reported as not converged.
+#: SQP steps of the common run; a row still moving after them goes on alone (the few
+#: rows left: near a kink the quasi-Newton model can take hundreds of short steps) up to
+#: MAX_SQP_LONG steps, and is reported as not converged only after those.
 MAX_SQP = 40
+MAX_SQP_LONG = 400
 #: Convergence: largest step (degrees) and the overlap tolerated (metres).
 STEP_TOL_DEG = 1e-7
 GAP_TOL_M = 1e-9
@@ -214,7 +217,8 @@ class ContactSolver(SubProblem):
         iters = np.zeros(n, dtype=np.int64)
         gaps_out = np.empty((n, k_all))
         todo = np.arange(n)
-        for it in range(1, MAX_SQP + 1):
+        long_rows = 0
+        for it in range(1, MAX_SQP_LONG + 1):
             x0, tp = x0_all[todo], tp_all[todo]
             grad_e = (x - x0) @ h
             x0q = x - np.einsum("rij,rj->ri", binv, grad_e)
@@ -296,9 +300,11 @@ class ContactSolver(SubProblem):
             apart = (st.gap.min(axis=0) >= -GAP_TOL_M) | elastic_rows
             conv = ((step <= STEP_TOL_DEG) & (apart | (alpha < 1.0))) | (
                 (step <= STALL_TOL_DEG) & (alpha < 1.0) & apart)
-            if it == MAX_SQP and (~conv).any():
+            if it == MAX_SQP:
+                long_rows = int((~conv).sum())
+            if it == MAX_SQP_LONG and (~conv).any():
                 log.warning("contact solve: %d postures did not converge in %d steps "
-                            "(largest step %.3g deg)", int((~conv).sum()), MAX_SQP,
+                            "(largest step %.3g deg)", int((~conv).sum()), MAX_SQP_LONG,
                             float(step[~conv].max()))
                 conv[:] = True
             x = x_new
@@ -331,6 +337,9 @@ class ContactSolver(SubProblem):
                     over[pair] = max(over.get(pair, 0.0), float(-gaps_out[i, k]))
             touching.append(tuple(sorted(touch)))
             forced.append(over)
+        if long_rows:
+            log.info("contact solve: %d of %d postures in contact needed more than %d SQP "
+                     "steps", long_rows, n, MAX_SQP)
         return x_all, bound, ContactReport(rows, touching, forced, iters)
 
 
