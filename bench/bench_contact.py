@@ -134,7 +134,7 @@ def run(quick=False):
                  "baseline": f"without contact {rate0:,.0f}/s", "ok": rate1 >= 20_000,
                  "note": f"{share:.0%} of rows in contact; smallest gap {worst * 1e9:.2f} nm; "
                          f"{stopped.long // len(tb1)} rows needed more than 40 SQP steps, "
-                         f"{stopped.stopped // len(tb1)} not converged in 400"})
+                         f"{stopped.stopped // len(tb1)} not converged in 100"})
     return rows
 
 

@@ -70,12 +70,12 @@ def test_batch_answer_does_not_depend_on_the_batch(drawn):
 
 def test_rows_still_moving_after_the_common_steps_go_on_to_the_minimum(monkeypatch, caplog):
     # Found by the property test of test_contact.py: near a kink of a gap the quasi-Newton
-    # SQP takes more than MAX_SQP steps; stopped there it was 118 energy units too high.
+    # SQP takes more than MAX_SQP steps; stopped there it was 16 energy units too high.
 
     pins = {"little.hm.abd": 0.0, "ring.dip.flex": 0.0, "thumb.ip.flex": 61.0,
             "thumb.mcp.abd": 0.0}
     tau = np.zeros(N)
-    tau[[2, 5, 7, 8, 9, 15, 16, 17, 19, 21]] = [1, 139, 17, 20, 7, 15, -62, 160, 28, 99]
+    tau[[0, 2, 5, 7, 8, 9, 15, 16, 17, 19, 21]] = [3, 1, 139, 17, 20, 7, 15, -61, 160, 24, 96]
     kin = kinematics(default_proxies("R"))
     with caplog.at_level("INFO", logger="hand_rig.core.contact.sqp"):
         res = MODEL.solve(torques=tau, pins=pins, avoid_contact=True)
@@ -87,4 +87,4 @@ def test_rows_still_moving_after_the_common_steps_go_on_to_the_minimum(monkeypat
     with caplog.at_level("INFO", logger="hand_rig.core.contact.sqp"):
         short = MODEL.solve(torques=tau, pins=pins, avoid_contact=True)
     assert f"did not converge in {sqp.MAX_SQP} steps" in caplog.text
-    assert short.energy > res.energy + 1.0
+    assert short.energy > res.energy + 10.0

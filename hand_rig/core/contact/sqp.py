@@ -22,10 +22,11 @@ log = logging.getLogger(__name__)
 
 _N = len(DOF_NAMES)
 #: SQP steps of the common run; a row still moving after them goes on alone (the few
-#: rows left: near a kink the quasi-Newton model can take hundreds of short steps) up to
-#: MAX_SQP_LONG steps, and is reported as not converged only after those.
+#: rows left: near a kink the quasi-Newton model can take many short steps) up to
+#: MAX_SQP_LONG steps, and is reported as not converged only after those (each step of
+#: a lone row costs about a single solve's step, ~5 ms, so the cap stays modest).
 MAX_SQP = 40
-MAX_SQP_LONG = 400
+MAX_SQP_LONG = 100
 #: Convergence: largest step (degrees) and the overlap tolerated (metres).
 STEP_TOL_DEG = 1e-7
 GAP_TOL_M = 1e-9
