@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Fit the shipped default posture model from the bundled real captures.
 
-Runs ``hand_rig.core.fit.fit_model`` (the default method, on the anatomical model) on the
-Leap Motion recordings in ``samples/capture/leap`` and writes
+Runs ``hand_rig.core.fit.fit_model`` (the default method, on the anatomical model, with the
+device's derived columns left out) on the Leap Motion recordings in ``samples/capture/leap`` and writes
 ``hand_rig/core/data/default_model.json``. ``tests/core/test_default_model.py`` checks that
 running this again reproduces the shipped file (all but the date and version).
 
@@ -37,7 +37,9 @@ def fit_default():
     os.chdir(ROOT)  # provenance names the files relative to the repository
     try:
         caps = [read_capture(p) for p in CAPTURES]
-        res = fit_model(caps, method="gaussian")
+        # Leap's derived columns (every DIP = its PIP, the thumb's IP = its MCP) are its
+        # hand model's rule, not the hand's: a default for every device leaves them out.
+        res = fit_model(caps, method="gaussian", derived="drop")
     finally:
         os.chdir(cwd)
     res.model.provenance["fitted_by"] = "scripts/fit_default_model.py"

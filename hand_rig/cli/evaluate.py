@@ -21,7 +21,7 @@ def add_arguments(parser):
     """
     from ..core.evaluate import PCA_K, PIN_PRESETS, SCORES
     from ..core.fit import METHODS
-    from .fit import add_capture_arguments
+    from .fit import add_capture_arguments, add_derived_argument
 
     parser.add_argument("captures", nargs="+", metavar="CAPTURE",
                         help="capture files, one recording each")
@@ -62,6 +62,7 @@ def add_arguments(parser):
                         help="neither pin nor score the columns a device derived from "
                              "another (e.g. Leap's DIP = PIP), as the fit leaves them out; "
                              "by default every captured cell is scored as recorded")
+    add_derived_argument(parser)
     add_capture_arguments(parser)
 
 
@@ -122,8 +123,9 @@ def run(args):
         res["cv"] = "none"
         res["method"] = "given model"
     else:
+        fit_opts = {} if args.method == "paper" else {"derived": args.derived}
         res = cross_validate(caps, cv=args.cv, method=args.method, model=model, base=base,
-                             report=lambda m: print(m, file=sys.stderr), **opts)
+                             report=lambda m: print(m, file=sys.stderr), **opts, **fit_opts)
     res["preset"] = args.pins
     if args.json:
         print(json.dumps(res, indent=2, allow_nan=False))

@@ -69,6 +69,21 @@ def capture_devices(paths, mode):
     return [str(Path(p).resolve().parent) for p in paths]
 
 
+def add_derived_argument(parser):
+    """``--derived``: what a fit does with a column a device derived from another.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+    """
+    parser.add_argument("--derived", choices=("keep", "drop"), default="keep",
+                        help="a column the device derives from another (Leap: DIP = PIP): "
+                             "fit it as recorded (keep, default: a model of this device's "
+                             "output) or leave it out and keep the base model's coupling "
+                             "(drop: for a model meant for other devices, as the shipped "
+                             "default)")
+
+
 def load_captures(paths, args):
     """Read every capture named on the command line.
 
@@ -174,6 +189,7 @@ def add_arguments(parser):
                              "per folder (offsets between folders are removed)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the cross-validation's random pin sets (default 0)")
+    add_derived_argument(parser)
     parser.add_argument("--max-pairs", type=int, default=12,
                         help="paper with --rules propose: at most this many pairs (default 12)")
     parser.add_argument("--min-r", type=float, default=None,
@@ -235,7 +251,7 @@ def run(args):
                         pairs=args.pairs,
                         min_abs_r=args.min_r or 0.0,
                         devices=capture_devices(args.captures, args.devices), seed=args.seed,
-                        report=say)
+                        derived=args.derived, report=say)
     res.model.to_json(args.out)
     print(fit_table(res))
     print(f"wrote {args.out}")

@@ -293,7 +293,8 @@ def test_derived_columns_are_not_fitted_and_keep_the_anatomical_coupling():
                                         + rng.normal(0, 3.0, 200))
     found = {(DOF_NAMES[k], DOF_NAMES[j]) for k, j, *_ in derived_columns(caps[0].angles_deg)}
     assert found == {("index.dip.flex", "index.pip.flex"), ("ring.dip.flex", "ring.pip.flex")}
-    res = fit_model(caps)
+    res = fit_model(caps, derived="drop")
+    assert res.model.provenance["options"]["derived"] == "drop"
     assert any(w.startswith("rec0: index.dip.flex not used: derived, not measured (= 1.000 x "
                             "index.pip.flex +0.00 deg") for w in res.warnings)
     assert any("rec2: ring.dip.flex not used: derived, not measured (= 0.63" in w
@@ -309,6 +310,19 @@ def test_derived_columns_are_not_fitted_and_keep_the_anatomical_coupling():
     blanked, lines = blank_derived(caps)
     assert len(lines) == 6 and np.isnan(blanked[1].angles_deg[:, IDX["index.dip.flex"]]).all()
     assert np.isfinite(caps[1].angles_deg[:, IDX["index.dip.flex"]]).all()  # copies
+    # By default the fit models the device's output, its rule included (reported).
+    kept = fit_model(caps)
+    assert kept.model.provenance["options"]["derived"] == "keep"
+    assert any(w.startswith("rec0: index.dip.flex looks derived, not measured (= 1.000 x "
+                            "index.pip.flex +0.00 deg") and w.endswith(
+                                "fitted as recorded (--derived drop leaves it out)")
+               for w in kept.warnings)
+    assert "index.dip.flex" in kept.details["captured"]
+    got = kept.model.solve(pins=pins).angles_deg["index.dip.flex"]
+    assert got == pytest.approx(60.0, abs=2.0)
+    with pytest.raises(HandRigError, match=r"derived: derived must be one of drop, keep; got "
+                                           r"'blank'"):
+        fit_model(caps, derived="blank")
 
 
 # -- the real recordings ----------------------------------------------------------------
@@ -371,7 +385,8 @@ def test_fit_command_writes_a_v2_model_with_provenance(tmp_path, capsys):
     rep = tmp_path / "rep"
     assert main(["fit", *map(str, LEAP), "--out", str(out), "--report", str(rep)]) == 0
     text = capsys.readouterr().out
-    assert "Fitted a gaussian model of 11 DOFs to 1121 frames of 4 recording(s)." in text
+    # 15 DOFs: Leap's derived DIP and thumb IP columns are fitted as recorded by default.
+    assert "Fitted a gaussian model of 15 DOFs to 1121 frames of 4 recording(s)." in text
     assert "| index.pip.flex |" in text and "Strongest couplings" in text
     doc = json.loads(out.read_text())
     assert doc["version"] == 2 and doc["provenance"]["method"] == "gaussian"
@@ -379,8 +394,10 @@ def test_fit_command_writes_a_v2_model_with_provenance(tmp_path, capsys):
                                               "cv.png"}
     out2 = tmp_path / "s.json"
     assert main(["fit", *map(str, LEAP), "--method", "sparse", "--devices", "folder",
-                 "--out", str(out2)]) == 0
-    assert PostureModel.from_json(out2).provenance["method"] == "sparse"
+                 "--derived", "drop", "--out", str(out2)]) == 0
+    assert "Fitted a sparse model of 11 DOFs to 1121 frames" in capsys.readouterr().out
+    prov = PostureModel.from_json(out2).provenance
+    assert prov["method"] == "sparse" and prov["options"]["derived"] == "drop"
 
 
 def test_solve_output_is_strict_json():

@@ -100,7 +100,7 @@ def _as_captures(captures):
 
 def fit_model(captures, method="gaussian", base=None, rules=None, weighting="precision",
               tolerance_deg=TOLERANCE_DEG, floor_deg=FLOOR_DEG, pairs="chow-liu",
-              min_abs_r=0.0, devices=None, seed=0, report=None):
+              min_abs_r=0.0, devices=None, seed=0, derived="keep", report=None):
     """Fit a posture model to captured motion.
 
     Parameters
@@ -127,6 +127,11 @@ def fit_model(captures, method="gaussian", base=None, rules=None, weighting="pre
         A calibration group per capture (offsets between groups are removed).
     seed : int
         Seed of the cross-validation's random pin sets.
+    derived : {"keep", "drop"}
+        Not ``"paper"``: a column a device derived from another (Leap's DIP = PIP) is
+        fitted as recorded (``"keep"``: a model of that device's output) or left out
+        (``"drop"``: the base model's coupling instead; for a model meant for other
+        devices, as the shipped default). Reported either way (:mod:`.clean`).
     report : callable, optional
         ``report(message)`` for progress lines.
 
@@ -160,7 +165,7 @@ def fit_model(captures, method="gaussian", base=None, rules=None, weighting="pre
     from .encode import encode
     from .gaussian import fit_gaussian
 
-    cleaned = clean_captures(caps, base, devices=devices)
+    cleaned = clean_captures(caps, base, devices=devices, derived=derived)
     for line in cleaned.report:
         log.info(line)
         if report:
@@ -186,7 +191,8 @@ def fit_model(captures, method="gaussian", base=None, rules=None, weighting="pre
                    dv: dict(zip(names, off)) for dv, off in g.offsets.items()}}
     prec = np.linalg.inv(g.cov)
     source = f"fitted ({method}, {cleaned.n_frames} frames)"
-    options = {"lam": g.lam, "nu": None if np.isinf(g.nu) else g.nu, "seed": int(seed)}
+    options = {"lam": g.lam, "nu": None if np.isinf(g.nu) else g.nu, "seed": int(seed),
+               "derived": derived}
     if method == "sparse":
         from .sparse import anatomical_pairs, chow_liu_pairs, spanning_forest, tree_precision
 

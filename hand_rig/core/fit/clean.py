@@ -25,10 +25,17 @@ PIP). Such a column is an exact affine function of another column of the same di
 the same recording (residual below ``DERIVED_REL`` of its spread, i.e. a correlation
 above 0.9998; Leap's copies leave 0.001-1.3 %, measured joints even in a one-synergy
 fist cycle 2.8 % or more, and across digits a fist's joints can be that collinear, so
-only pairs within a digit are tested). Its cells are not observations of the hand: they are
-blanked in that recording (one report line naming the rule), the more distal DOF of the
-pair being the one dropped, and a DOF no recording measures keeps the base model's
-springs and couplings (for a DIP: the anatomical DIP-PIP coupling).
+only pairs within a digit are tested). Each is reported (one line naming the rule). Its
+cells are not observations of the hand, but they are what the device will report again,
+so what a fit does with them depends on the model's use (``derived``):
+
+* ``"keep"`` (the fit's default): fitted as recorded. The model completes that device's
+  recordings as the device writes them (Leap's DIP = PIP included): what a held-out
+  recording of the same device scores, and what replaying that device shows.
+* ``"drop"``: blanked in that recording, the more distal DOF of the pair being the one
+  dropped; a DOF no recording measures keeps the base model's springs and couplings
+  (for a DIP: the anatomical DIP-PIP coupling). For a model meant for other devices and
+  hands: the shipped default model is fitted this way (docs/fitting.md has the figures).
 
 A DOF is *captured* when some recording has it in at least ``MIN_FRAMES`` frames and
 it moves by at least ``min_range_deg``; a column that is all-NaN or constant is
@@ -61,6 +68,8 @@ MIN_FRAMES = 3
 DERIVED_REL = 0.02
 #: Fewest frames (both columns finite) to call a column derived.
 DERIVED_MIN_FRAMES = 20
+#: What a fit does with a derived column: leave it out, or fit it as recorded.
+DERIVED_MODES = ("drop", "keep")
 
 
 @dataclass
@@ -186,9 +195,12 @@ def derived_columns(x, min_range_deg=MIN_RANGE_DEG, rel=DERIVED_REL):
     return out
 
 
-def _derived_line(name, k, j, slope, offset, resid):
-    return (f"{name}: {DOF_NAMES[k]} not used: derived, not measured (= {slope:.3f} x "
-            f"{DOF_NAMES[j]} {offset:+.2f} deg, residual {resid:.2g} deg)")
+def _derived_line(name, k, j, slope, offset, resid, kept=False):
+    rule = (f"(= {slope:.3f} x {DOF_NAMES[j]} {offset:+.2f} deg, residual {resid:.2g} deg)")
+    if kept:
+        return (f"{name}: {DOF_NAMES[k]} looks derived, not measured {rule}: fitted as "
+                "recorded (--derived drop leaves it out)")
+    return f"{name}: {DOF_NAMES[k]} not used: derived, not measured {rule}"
 
 
 def blank_derived(captures):
@@ -226,7 +238,7 @@ def blank_derived(captures):
 
 
 def clean_captures(captures, base, devices=None, outside_deg=OUTSIDE_DEG, spike_deg=SPIKE_DEG,
-                   min_range_deg=MIN_RANGE_DEG, derived=True):
+                   min_range_deg=MIN_RANGE_DEG, derived="drop"):
     """Drop what a fit must not see; decide which DOFs are captured.
 
     Parameters
@@ -239,8 +251,11 @@ def clean_captures(captures, base, devices=None, outside_deg=OUTSIDE_DEG, spike_
         A calibration group per capture (default: one group for all).
     outside_deg, spike_deg, min_range_deg : float
         Thresholds (module docstring).
-    derived : bool
-        Blank the columns a device derived from another (:func:`derived_columns`).
+    derived : {"drop", "keep"}
+        What to do with a column a device derived from another
+        (:func:`derived_columns`): blank it (``"drop"``), or fit it as recorded with a
+        report line (``"keep"``: a model of *that device's* output, which reproduces its
+        rule).
 
     Returns
     -------
@@ -254,6 +269,9 @@ def clean_captures(captures, base, devices=None, outside_deg=OUTSIDE_DEG, spike_
     """
     if not captures:
         raise HandRigError("no capture given", where="captures")
+    if derived not in DERIVED_MODES:
+        raise HandRigError(f"derived must be one of {', '.join(DERIVED_MODES)}; got "
+                           f"{derived!r}", where="derived")
     if devices is not None and len(devices) != len(captures):
         raise HandRigError(f"expected one device per capture ({len(captures)}); got "
                            f"{len(devices)}", where="devices")
@@ -297,10 +315,10 @@ def clean_captures(captures, base, devices=None, outside_deg=OUTSIDE_DEG, spike_
             report.append(f"{name}: no frame left; not used")
             continue
         x = x[~drop].copy()
-        for k, j, slope, offset, resid in (derived_columns(x, min_range_deg) if derived
-                                           else ()):
-            report.append(_derived_line(name, k, j, slope, offset, resid))
-            x[:, k] = np.nan
+        for k, j, slope, offset, resid in derived_columns(x, min_range_deg):
+            report.append(_derived_line(name, k, j, slope, offset, resid, derived == "keep"))
+            if derived == "drop":
+                x[:, k] = np.nan
         recs.append(Recording(name, x, "" if devices is None else str(devices[i])))
     if not recs:
         raise HandRigError("no usable frame in any capture", where="captures")

@@ -45,8 +45,12 @@ import numpy as np
 
 from ..errors import HandRigError
 
-#: Shrinkage towards the anatomical prior tried by the cross-validation.
-LAMBDA_GRID = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.7)
+#: Shrinkage towards the anatomical prior tried by the cross-validation. It starts above
+#: 0: a device that copies one column into another (Leap's DIP = PIP, fitted as recorded)
+#: makes the sample covariance singular, and an unshrunk fit would then answer a pin of
+#: the copy that disagrees with its source with couplings estimated from the device's
+#: rounding noise (``lam = 0`` never won a fold on the data sets of docs/fitting.md).
+LAMBDA_GRID = (0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.7)
 #: Pseudo-recordings of the between-recording prior, as multiples of the DOF count
 #: (``inf``: between-recording covariance proportional to the within one).
 NU = 0.5
