@@ -4,7 +4,8 @@
 Runs ``hand_rig.core.fit.fit_model`` (the default method, on the anatomical model, with the
 device's derived columns left out) on the Leap Motion recordings in
 ``samples/capture/leap`` and writes ``hand_rig/core/data/default_model.json``.
-``tests/core/test_fit_gaussian.py`` checks that running this again reproduces the shipped file (all but the date and version).
+``tests/core/test_fit_gaussian.py`` checks that running this again reproduces the shipped
+file (all but the date and version).
 
 Usage::
 
