@@ -106,6 +106,20 @@ def test_pca_prior_is_exact_on_data_of_its_rank():
     assert np.abs(base.predict("mean", x[:20], pin) - x[:20]).max() > 5.0
 
 
+def test_pca_prior_uses_every_observed_cell_when_rows_have_gaps():
+    """A column missing from most training rows (a device without it, a derived column
+    left out) still enters the PCA prior: the moments come from every observed cell."""
+    rng = np.random.default_rng(2)
+    basis = rng.normal(0, 1, (3, 25))
+    x = 10.0 + rng.normal(0, 20, (400, 3)) @ basis
+    holes = x.copy()
+    holes[:300, 5] = np.nan  # one column seen in a quarter of the rows
+    holes[100:, 9] = np.nan  # another in a different quarter: never seen together
+    pin = ["index.mcp.flex", "ring.pip.flex", "thumb.tm.abd", "little.dip.flex"]
+    pred = Baselines(holes, pca_k=3).predict("pca", x[:20], pin)
+    np.testing.assert_allclose(pred, x[:20], atol=0.5)
+
+
 def test_random_pin_sets_are_seeded_flexions_of_one_to_six():
     pool = [n for n in DOF_NAMES if n.endswith(".flex")]
     a = random_pin_sets(pool, 30, seed=4)

@@ -9,7 +9,8 @@
   postures' mean plus ``k`` principal components, completed from the pinned DOFs by
   least squares over the component coefficients with their Gaussian prior — the
   posterior mean of probabilistic PCA (Tipping & Bishop 1999: covariance
-  ``W W^T + sigma^2 I``, ``sigma^2`` the mean of the discarded eigenvalues).
+  ``W W^T + sigma^2 I``, ``sigma^2`` the mean of the discarded eigenvalues), with the
+  training moments estimated by EM where rows have gaps.
 """
 
 from __future__ import annotations
@@ -24,6 +25,34 @@ _IDX = {n: i for i, n in enumerate(DOF_NAMES)}
 BASELINES = ("linear", "pca", "mean", "rest")
 #: Principal components of the PCA prior (MANO's default is 6).
 PCA_K = 6
+
+
+def _moments_with_gaps(x):
+    """Maximum-likelihood mean and covariance of rows with gaps (EM).
+
+    A device without some column in some recordings (or a derived column left out)
+    leaves few complete rows; the PCA prior is fitted on every observed cell instead,
+    by the same EM for a Gaussian with missing values as the fit
+    (:func:`hand_rig.core.fit.gaussian.recording_moments`, the rows as one recording).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Shape ``(N, d)``, NaN for missing.
+
+    Returns
+    -------
+    tuple of numpy.ndarray or None
+        ``(mean (d,), cov (d, d))``; None with fewer than two observations of a column.
+    """
+    from ..fit.clean import Recording
+    from ..fit.gaussian import recording_moments
+
+    seen = np.isfinite(x)
+    if x.shape[1] == 0 or (seen.sum(axis=0) < 2).any():
+        return None
+    m = recording_moments([Recording("training", x)], np.arange(x.shape[1]))[0]
+    return m.mean, m.scatter
 
 
 class Baselines:
@@ -55,16 +84,16 @@ class Baselines:
             dx = full - m
             self._moments = (m, dx.T @ dx / full.shape[0], full.shape[0])
         self._pca_cov = None
-        if full.shape[0] > 1:
-            d = full - full.mean(axis=0)
-            evals, evecs = np.linalg.eigh(d.T @ d / full.shape[0])
-            evals, evecs = evals[::-1], evecs[:, ::-1]
+        moments = _moments_with_gaps(train[:, self.cols])
+        if moments is not None:
+            self._pca_mean, cov = moments
+            evals, evecs = np.linalg.eigh(cov)
+            evals, evecs = np.maximum(evals[::-1], 0.0), evecs[:, ::-1]
             k = int(min(max(pca_k, 1), len(self.cols)))
             sigma2 = float(np.mean(evals[k:])) if k < len(evals) else 0.0
             sigma2 = max(sigma2, 1e-6 * float(evals[0]) + 1e-12)
             w = evecs[:, :k] * np.sqrt(np.maximum(evals[:k] - sigma2, 0.0))
             self._pca_cov = w @ w.T + sigma2 * np.eye(len(self.cols))
-            self._pca_mean = full.mean(axis=0)
         self.pca_k = pca_k
 
     def predict(self, method, test, pinned):
