@@ -325,6 +325,28 @@ def test_derived_columns_are_not_fitted_and_keep_the_anatomical_coupling():
         fit_model(caps, derived="blank")
 
 
+def test_derived_columns_are_found_on_the_frames_that_have_both():
+    """Gaps in either column: the rule is measured on the frames with both, as a direct
+    least-squares line through those frames gives it."""
+    from hand_rig.core.fit.clean import derived_columns
+
+    caps, _, _ = _synthetic(n_rec=1, frames=300, seed=7)
+    x = caps[0].angles_deg.copy()
+    x[:, IDX["index.dip.flex"]] = 0.9 * x[:, IDX["index.pip.flex"]] + 3.0
+    x[::3, IDX["index.dip.flex"]] = np.nan
+    x[1::7, IDX["index.pip.flex"]] = np.nan
+    x[:, IDX["middle.dip.flex"]] = 0.8 * x[:, IDX["middle.pip.flex"]] + np.sin(
+        np.arange(300)) * 2.0  # measured: 2 deg of its own
+    found = derived_columns(x)
+    assert [(DOF_NAMES[k], DOF_NAMES[j]) for k, j, *_ in found] == [
+        ("index.dip.flex", "index.pip.flex")]
+    _, _, slope, offset, resid = found[0]
+    ok = np.isfinite(x[:, IDX["index.dip.flex"]]) & np.isfinite(x[:, IDX["index.pip.flex"]])
+    ref = np.polyfit(x[ok, IDX["index.pip.flex"]], x[ok, IDX["index.dip.flex"]], 1)
+    assert slope == pytest.approx(ref[0], abs=1e-9) and offset == pytest.approx(ref[1], abs=1e-7)
+    assert resid < 1e-5
+
+
 # -- the real recordings ----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def leap():

@@ -174,20 +174,35 @@ def derived_columns(x, min_range_deg=MIN_RANGE_DEG, rel=DERIVED_REL):
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns
         rng = np.nanmax(x, axis=0) - np.nanmin(x, axis=0) if x.shape[0] else np.zeros(_N)
     moving = np.flatnonzero(np.nan_to_num(rng) >= min_range_deg)
+    # Pairwise moments over the frames that have both columns, for every pair at once
+    # (a few matrix products; columns are centred first so nothing cancels).
+    m = fin[:, moving].astype(np.float64)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centre = np.nanmean(x[:, moving], axis=0) if x.shape[0] else np.zeros(moving.size)
+        c = np.where(fin[:, moving], x[:, moving] - centre, 0.0)
+    n_pair = m.T @ m
+    s1 = c.T @ m  # [a, b]: sum of column a over the frames that have a and b
+    s2 = (c * c).T @ m
+    cross = c.T @ c
+    pos = {int(col): i for i, col in enumerate(moving)}
     for k in moving:
         for j in moving:
             if j >= k or j in gone or _DIGIT[j] != _DIGIT[k]:
                 continue
-            ok = fin[:, k] & fin[:, j]
-            if ok.sum() < DERIVED_MIN_FRAMES:
+            a, b = pos[int(j)], pos[int(k)]
+            n = n_pair[a, b]
+            if n < DERIVED_MIN_FRAMES:
                 continue
-            xj, xk = x[ok, j], x[ok, k]
-            sj, sk = xj.std(), xk.std()
-            if sj <= 0 or sk <= 0:
+            mj, mk = s1[a, b] / n, s1[b, a] / n
+            vj, vk = s2[a, b] / n - mj * mj, s2[b, a] / n - mk * mk
+            if vj <= 1e-12 or vk <= 1e-12:
                 continue
-            slope = float(np.cov(xj, xk, bias=True)[0, 1] / sj ** 2)
-            offset = float(xk.mean() - slope * xj.mean())
-            resid = float(np.std(xk - slope * xj - offset))
+            cjk = cross[a, b] / n - mj * mk
+            slope = float(cjk / vj)
+            offset = float(mk + centre[b] - slope * (mj + centre[a]))
+            resid = float(np.sqrt(max(vk - cjk * cjk / vj, 0.0)))
+            sk = float(np.sqrt(vk))
             if resid < rel * sk:
                 out.append((int(k), int(j), slope, offset, resid))
                 gone.add(int(k))
