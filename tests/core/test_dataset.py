@@ -121,6 +121,58 @@ def test_posture_noise_has_the_configured_spreads_and_the_model_correlations():
     np.testing.assert_allclose(np.corrcoef(poses.T), want, atol=0.08)
 
 
+def _leap():
+    from hand_rig.core.capture import read_capture
+
+    return [read_capture(p).angles_deg
+            for p in sorted((ROOT / "samples/capture/leap").glob("*.csv"))]
+
+
+def test_default_postures_are_distributed_as_the_bundled_real_captures():
+    """scripts/fit_sampler_posture.py chose the posture defaults on the bundled Leap clips:
+    the default config's hands open and close as those recordings do; the previous
+    default (grip up to 1: every flexion closed by up to 70 deg more) closed them far more."""
+    from hand_rig.core.evaluate.distribution import closure_index, posture_distance
+
+    model = PostureModel.default()
+    recs = _leap()
+
+    def draws(posture):
+        cfg = parse_config({"posture": {**posture, "avoid_contact": False}})
+        smp = Sampler(cfg, model)
+        return np.array([smp.draw(11, i).pose[6:] for i in range(300)])
+
+    now = draws({})
+    before = draws({"grip": [-0.3, 1.0]})
+    d_now, d_before = posture_distance(now, recs), posture_distance(before, recs)
+    assert d_now["closure_deg"] < 4.0 and d_now["per_dof_deg"] < 9.0
+    assert d_before["closure_deg"] > 12.0 and d_before["per_dof_deg"] > 12.0
+    real = np.concatenate([closure_index(r) for r in recs])
+    assert abs(np.median(closure_index(now)) - np.median(real)) < 5.0
+    assert np.median(closure_index(before)) > np.median(real) + 10.0
+
+
+def test_posture_distance_errors_name_the_input():
+    from hand_rig.core.evaluate.distribution import closure_index, posture_distance
+
+    recs = _leap()
+    with pytest.raises(HandRigError, match=r"angles_deg: expected postures of shape \(N, 25\)"):
+        closure_index(np.zeros((3, 24)))
+    with pytest.raises(HandRigError, match="samples: no sampled postures to compare"):
+        posture_distance(np.zeros((0, 25)), recs)
+    with pytest.raises(HandRigError, match="recordings: no recording to compare with"):
+        posture_distance(np.zeros((4, 25)), [])
+    thumb_only = np.full((5, 25), np.nan)
+    thumb_only[:, DOF_NAMES.index("thumb.mcp.flex")] = 10.0
+    with pytest.raises(HandRigError, match=r"recordings: recording 1 has none of the finger "
+                                           r"flexions \(index.mcp.flex"):
+        posture_distance(np.zeros((4, 25)), [recs[0], thumb_only])
+    # identical sets are at distance 0
+    d = posture_distance(recs[0], [recs[0]])
+    assert d["closure_deg"] == pytest.approx(0.0, abs=1e-9)
+    assert d["per_dof_deg"] == pytest.approx(0.0, abs=1e-9)
+
+
 # -- shards ----------------------------------------------------------------------------------
 def test_shard_spec_and_blocks():
     assert parse_shard(None) == (0, 1)

@@ -46,7 +46,7 @@ DEFAULTS = {
     "model": None,
     "sides": ["R", "L"],
     "hand_scale": [0.85, 1.15],
-    "posture": {"grip": [-0.3, 1.0], "grip_flex_deg": 70.0, "flex_sigma_deg": 15.0,
+    "posture": {"grip": [-0.3, 0.0], "grip_flex_deg": 70.0, "flex_sigma_deg": 15.0,
                 "abd_sigma_deg": 8.0, "pins": [0, 3], "strength": 1.0, "use_limits": True,
                 "avoid_contact": True},
     "camera": {"preset": "third_person", "sensor_mm": 36.0,
