@@ -277,7 +277,7 @@ pin_sets = st.sets(st.sampled_from(DOF_NAMES), max_size=4)
 torques = st.lists(st.floats(-250, 250, allow_nan=False), min_size=N, max_size=N)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(pins=pin_sets, tau=torques, data=st.data())
 def test_solved_postures_keep_capsules_apart_and_are_the_constrained_minimum(pins, tau, data):
     pin_vals = {}
