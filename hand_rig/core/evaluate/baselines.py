@@ -84,7 +84,9 @@ class Baselines:
             dx = full - m
             self._moments = (m, dx.T @ dx / full.shape[0], full.shape[0])
         self._pca_cov = None
-        moments = _moments_with_gaps(train[:, self.cols])
+        # Complete rows: the regression's moments are already the PCA prior's.
+        moments = (self._moments[:2] if self._moments is not None
+                   else _moments_with_gaps(train[:, self.cols]))
         if moments is not None:
             self._pca_mean, cov = moments
             evals, evecs = np.linalg.eigh(cov)
