@@ -123,9 +123,9 @@ def run(args):
         res["cv"] = "none"
         res["method"] = "given model"
     else:
-        fit_opts = {} if args.method == "paper" else {"derived": args.derived}
         res = cross_validate(caps, cv=args.cv, method=args.method, model=model, base=base,
-                             report=lambda m: print(m, file=sys.stderr), **opts, **fit_opts)
+                             report=lambda m: print(m, file=sys.stderr),
+                             derived=args.derived, **opts)
     res["preset"] = args.pins
     if args.json:
         print(json.dumps(res, indent=2, allow_nan=False))
