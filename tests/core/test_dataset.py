@@ -134,16 +134,15 @@ def test_default_postures_are_distributed_as_the_bundled_real_captures():
     default (grip up to 1: every flexion closed by up to 70 deg more) closed them far more."""
     from hand_rig.core.evaluate.distribution import closure_index, posture_distance
 
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        from fit_sampler_posture import sampled
+    finally:
+        sys.path.pop(0)
     model = PostureModel.default()
     recs = _leap()
-
-    def draws(posture):
-        cfg = parse_config({"posture": {**posture, "avoid_contact": False}})
-        smp = Sampler(cfg, model)
-        return np.array([smp.draw(11, i).pose[6:] for i in range(300)])
-
-    now = draws({})
-    before = draws({"grip": [-0.3, 1.0]})
+    now = sampled({}, model, n=300)
+    before = sampled({"grip": [-0.3, 1.0]}, model, n=300)
     d_now, d_before = posture_distance(now, recs), posture_distance(before, recs)
     assert d_now["closure_deg"] < 4.0 and d_now["per_dof_deg"] < 9.0
     assert d_before["closure_deg"] > 12.0 and d_before["per_dof_deg"] > 12.0
